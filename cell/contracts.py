@@ -1,0 +1,225 @@
+"""The four plugin contracts (sensor, robot, estimator, logger) and the messages they exchange.
+
+Like python-can's ``BusABC``: one small abstract base per role; concrete plugins live in
+``plugins/`` and are found through entry points (see :mod:`cell.registry`).
+Units: mm, degrees, newtons, seconds. Images are uint8 RGB, shape (H, W, 3).
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from cell.errors import TactileImageError
+from cell.geometry import SE2
+from cell.recipe import ConnectorRecipe
+
+PartKind = Literal["peg", "hole"]
+
+
+@dataclass
+class SimTruth:
+    """What the tactile simulator rendered (simulation only; never given to real estimators).
+
+    ``gel_height_mm`` is the deformed gel surface (H, W), mm, positive towards the object's
+    side = indentation; ``grad_x``/``grad_y`` its gradients, mm per mm (= px per px).
+    ``T_s_part`` is the true pose of the touched part in the sensor frame.
+    """
+
+    gel_height_mm: np.ndarray
+    grad_x: np.ndarray
+    grad_y: np.ndarray
+    contact_mask: np.ndarray
+    T_s_part: SE2
+
+
+@dataclass
+class TactileFrame:
+    """One tactile image with its scale; ``kind`` says what was touched (or ``None``)."""
+
+    image: np.ndarray
+    mm_per_pixel: float
+    stamp_s: float
+    kind: PartKind | None = None
+    truth: SimTruth | None = None
+
+    def __post_init__(self) -> None:
+        img = self.image
+        if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3:
+            raise TactileImageError(
+                f"tactile image must be an (H, W, 3) array, got shape {getattr(img, 'shape', None)}"
+            )
+        if img.dtype != np.uint8:
+            raise TactileImageError(f"tactile image must be uint8, got {img.dtype}")
+        if not (0.001 < self.mm_per_pixel < 1.0):
+            raise TactileImageError(f"mm_per_pixel {self.mm_per_pixel} is implausible")
+
+
+@dataclass
+class Estimate:
+    """The estimator's answer.
+
+    ``T_sp_sh`` maps peg cross-section points in the peg-touch sensor frame onto the hole in
+    the hole-touch sensor frame (mm, degrees). ``confidence`` is in [0, 1]; ``ambiguous`` is set
+    when a hypothesis that is not a symmetric twin of the best scores within the margin.
+    """
+
+    T_sp_sh: SE2
+    confidence: float
+    inlier_ratio: float
+    margin: float
+    ambiguous: bool
+    method: str
+    elapsed_s: float
+    peg_points_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    hole_points_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    peg_height_mm: np.ndarray | None = None
+    hole_height_mm: np.ndarray | None = None
+
+
+@dataclass
+class Wrench:
+    """Force (N) and torque (N·mm) at the wrist, in the end-effector frame, at ``stamp_s``."""
+
+    stamp_s: float
+    fx: float
+    fy: float
+    fz: float
+    tx: float = 0.0
+    ty: float = 0.0
+    tz: float = 0.0
+
+
+@dataclass
+class InsertionResult:
+    """Outcome of a stiffness-controlled insertion."""
+
+    success: bool
+    cause: str
+    depth_reached_mm: float
+    max_force_n: float
+    trace: list[Wrench]
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PluginContext:
+    """What a plugin is built with besides its own params."""
+
+    recipe: ConnectorRecipe
+    seed: int
+    world: Any = None  # cell.world.SimWorld in simulation, None on real hardware
+
+
+class Plugin(abc.ABC):
+    """Lifecycle shared by every plugin."""
+
+    #: Entry-point name, set by the registry when loaded.
+    plugin_name: str = ""
+
+    def connect(self) -> None:  # noqa: B027 - optional hook
+        """Open devices; raise :class:`cell.errors.DeviceError` when they do not answer."""
+
+    def health(self) -> dict[str, Any]:
+        """A short status report (device answered, rates, faults)."""
+        return {"ok": True}
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release devices; must be safe to call twice."""
+
+
+class TactileSensor(Plugin):
+    """A GelSight-type sensor."""
+
+    @abc.abstractmethod
+    def background(self) -> TactileFrame:
+        """A no-contact frame (the zero-depth reference)."""
+
+    @abc.abstractmethod
+    def capture(self, kind: PartKind) -> TactileFrame:
+        """Capture one frame while the sensor is pressed against ``kind``."""
+
+
+class Robot(Plugin):
+    """The arm, its gripper and its wrist force/torque sensor; planar poses plus height."""
+
+    @abc.abstractmethod
+    def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
+        """Move the end effector; returns the reached pose (repeatability noise included)."""
+
+    @abc.abstractmethod
+    def pose(self) -> tuple[SE2, float]:
+        """Current end-effector pose and height."""
+
+    @abc.abstractmethod
+    def grasp(self) -> bool:
+        """Close the gripper; True when an object is detected."""
+
+    @abc.abstractmethod
+    def release(self) -> None:
+        """Open the gripper."""
+
+    @abc.abstractmethod
+    def holding(self) -> bool:
+        """True while the gripper holds the part."""
+
+    @abc.abstractmethod
+    def wrench(self) -> Wrench:
+        """Current wrist wrench."""
+
+    @abc.abstractmethod
+    def stiffness_insert(self, recipe: ConnectorRecipe) -> InsertionResult:
+        """Lower the held peg under stiffness control from the pre-insert pose."""
+
+    def stop(self) -> None:  # noqa: B027 - optional hook
+        """Stop motion immediately (safe state)."""
+
+
+class Estimator(Plugin):
+    """Turns a peg frame and a hole frame into the relative pose."""
+
+    #: Oracle estimators set this so every report can label them.
+    is_oracle: bool = False
+
+    @abc.abstractmethod
+    def estimate(
+        self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame | None
+    ) -> Estimate:
+        """Estimate ``T_sp_sh``; raise :class:`cell.errors.EstimationError` when impossible."""
+
+
+class RunLogger(Plugin):
+    """Writes one log per cycle."""
+
+    @abc.abstractmethod
+    def open_cycle(self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]) -> str:
+        """Start a cycle's log; returns its path or URI."""
+
+    @abc.abstractmethod
+    def state(self, stamp_s: float, source: str, dest: str, trigger: str) -> None:
+        """Record a state transition (and make what was logged so far durable)."""
+
+    @abc.abstractmethod
+    def frame(self, stamp_s: float, frame: TactileFrame) -> None: ...
+
+    @abc.abstractmethod
+    def estimate(self, stamp_s: float, estimate: Estimate) -> None: ...
+
+    @abc.abstractmethod
+    def pose(self, stamp_s: float, parent: str, child: str, pose: SE2, z_mm: float) -> None: ...
+
+    @abc.abstractmethod
+    def wrench(self, wrench: Wrench) -> None: ...
+
+    @abc.abstractmethod
+    def event(self, stamp_s: float, level: str, message: str) -> None: ...
+
+    @abc.abstractmethod
+    def outcome(self, stamp_s: float, outcome: dict[str, Any]) -> None: ...
+
+    @abc.abstractmethod
+    def close_cycle(self) -> None:
+        """Finish the log (index, summary); must be safe after any failure."""

@@ -1,0 +1,46 @@
+"""The simulated world: the truth that simulated plugins share and real cells do not have.
+
+Holds the true poses (world frame ``w``, planar, mm and degrees) and a simulated clock, so no
+simulated state sleeps on wall-clock time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cell.geometry import SE2
+
+
+@dataclass
+class SimWorld:
+    """Ground truth of one simulated cycle."""
+
+    T_w_hole: SE2
+    T_w_jig: SE2
+    T_ee_sensor: SE2
+    rng: np.random.Generator
+    T_w_ee: SE2 = field(default_factory=SE2)
+    z_ee_mm: float = 50.0
+    peg_in_gripper: SE2 | None = None  # T_ee_p while grasped
+    peg_in_jig: bool = True
+    clock_s: float = 0.0
+    faults: dict[str, str] = field(default_factory=dict)  # injected faults by plugin role
+
+    def advance(self, seconds: float) -> float:
+        """Advance the simulated clock; returns the new time (s)."""
+        self.clock_s += seconds
+        return self.clock_s
+
+    def T_w_sensor(self) -> SE2:
+        return self.T_w_ee @ self.T_ee_sensor
+
+    @staticmethod
+    def perturbed_hole(
+        nominal: SE2, rng: np.random.Generator, offset_mm: float, rotation_deg: float
+    ) -> SE2:
+        """The paper's real-robot protocol: Δx, Δy ~ U(−a, a) mm, Δθ ~ U(0, b) deg."""
+        dx, dy = rng.uniform(-offset_mm, offset_mm, size=2)
+        dth = rng.uniform(0.0, rotation_deg)
+        return nominal @ SE2(float(dx), float(dy), float(dth))

@@ -1,0 +1,159 @@
+"""Calibrate a gradient model the way a real GelSight is calibrated, on simulated presses.
+
+A 4 mm sphere is pressed at random positions and depths; each frame is labelled from the
+press's centre and depth (the annotation an engineer makes by hand on a real sensor) with the
+sphere's gradients inside the rigid-contact circle, and flat well away from it. The contact
+circle is also detected with OpenCV and its offset from the annotation reported: on Taxim's
+renders the shadows bias that detection by several pixels, too much to label with. No connector geometry is ever used: the estimator stays
+zero-shot. Everything is seeded.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from plugins.estimator.gradient_models import MLPGradientModel, PixelMLP, mlp_features
+from plugins.sensor.noise import NoiseModel
+from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX, no_contact_image, render
+
+SPHERE_DIAMETER_MM = 4.0
+
+
+@dataclass
+class CalibrationFrame:
+    """One press: the image, its label mask and labels (px/px), and what was detected."""
+
+    image: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    label_mask: np.ndarray
+    detected_center_px: tuple[float, float]
+    detected_radius_px: float
+    true_center_px: tuple[float, float]
+
+
+def sphere_height_map(center_px: tuple[float, float], radius_mm: float) -> np.ndarray:
+    """Height map (H, W) in mm of a sphere whose lowest point is over ``center_px``."""
+    rows, cols = np.mgrid[0:HEIGHT_PX, 0:WIDTH_PX]
+    d2 = ((cols - center_px[0]) ** 2 + (rows - center_px[1]) ** 2) * MM_PER_PIXEL**2
+    inside = d2 < radius_mm**2
+    return np.where(inside, radius_mm - np.sqrt(np.clip(radius_mm**2 - d2, 0, None)), radius_mm)
+
+
+def detect_contact_circle(image: np.ndarray, background: np.ndarray) -> tuple[float, float, float]:
+    """Centre (col, row) and radius in px of the contact circle in a sphere press."""
+    diff = np.abs(image.astype(np.float32) - background.astype(np.float32)).sum(axis=2)
+    blur = cv2.GaussianBlur(diff, (5, 5), 0)
+    mask = (blur > max(12.0, 0.25 * float(blur.max()))).astype(np.uint8)
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        raise ValueError("no contact found in calibration frame")
+    (cx, cy), r = cv2.minEnclosingCircle(max(contours, key=cv2.contourArea))
+    return float(cx), float(cy), float(r)
+
+
+def label_frame(
+    image: np.ndarray, background: np.ndarray, center_px: tuple[float, float],
+    depth_mm: float, contact_scale: float = 0.4, flat_margin_px: float = 35.0,
+) -> CalibrationFrame:
+    """Label one sphere press from the rig's annotation: where and how deep it pressed.
+
+    On a real sensor the engineer annotates centre and radius by hand; the simulated rig
+    knows both. Labels are the sphere's gradients inside the region where the sphere sinks
+    deeper than ``contact_scale`` × depth (Taxim's rigid-contact region, so the gel takes the
+    sphere's exact shape there), and zero beyond the deformation skirt.
+    The OpenCV detection is run too and reported (``detected_*``) as a labelling check.
+    """
+    cx, cy = center_px
+    radius_px = SPHERE_DIAMETER_MM / 2 / MM_PER_PIXEL
+    sink_px = (1.0 - contact_scale) * depth_mm / MM_PER_PIXEL
+    r_inner = np.sqrt(max(radius_px**2 - (radius_px - sink_px) ** 2, 1.0)) - 1.0
+    r_contact = np.sqrt(max(radius_px**2 - (radius_px - depth_mm / MM_PER_PIXEL) ** 2, 1.0))
+    rows, cols = np.mgrid[0:HEIGHT_PX, 0:WIDTH_PX].astype(np.float64)
+    dx, dy = cols - cx, rows - cy
+    d2 = dx**2 + dy**2
+    inner = d2 < r_inner**2
+    root = np.sqrt(np.clip(radius_px**2 - d2, 1.0, None))
+    gx = np.where(inner, -dx / root, 0.0)  # indentation h = sqrt(R² − d²) + const
+    gy = np.where(inner, -dy / root, 0.0)
+    flat = d2 > (r_contact + flat_margin_px) ** 2
+    try:
+        dcx, dcy, dr = detect_contact_circle(image, background)
+    except ValueError:
+        dcx = dcy = dr = float("nan")
+    return CalibrationFrame(image, gx, gy, inner | flat, (dcx, dcy), dr, center_px)
+
+
+def sphere_presses(
+    count: int, seed: int, noise: NoiseModel | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[list[CalibrationFrame], np.ndarray]:
+    """Render and label ``count`` seeded sphere presses; returns frames and the background."""
+    rng = np.random.default_rng([seed, 7])
+    noise = noise or NoiseModel(1.0, 0.01, 0.01, np.random.default_rng([seed, 8]))
+    background_clean = no_contact_image()
+    background = noise.apply(background_clean)
+    frames = []
+    margin = 40
+    for i in range(count):
+        center = (rng.uniform(margin, WIDTH_PX - margin), rng.uniform(margin, HEIGHT_PX - margin))
+        depth = rng.uniform(0.3, 1.2)
+        hm = sphere_height_map(center, SPHERE_DIAMETER_MM / 2)
+        image, _, _ = render(hm.astype(np.float32), depth)
+        frames.append(label_frame(noise.apply(image), background, center, depth))
+        if progress:
+            progress(i + 1)
+    return frames, background
+
+
+def train_mlp(
+    frames: list[CalibrationFrame], background: np.ndarray, seed: int, epochs: int = 60,
+    flat_fraction: float = 1.0, log: Callable[[str], None] | None = None,
+) -> tuple[MLPGradientModel, float]:
+    """Fit the MLP with an L1 loss (gs_sdk); returns the model and its final training MAE."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 9])
+    xs, ys = [], []
+    for f in frames:
+        feats = mlp_features(f.image, background)
+        target = np.stack([f.gx.ravel(), f.gy.ravel()], axis=1).astype(np.float32)
+        flat_mask = f.label_mask & (f.gx == 0) & (f.gy == 0)
+        contact = np.flatnonzero((f.label_mask & ~flat_mask).ravel())
+        flat = np.flatnonzero(flat_mask.ravel())
+        flat = rng.choice(flat, size=min(len(flat), int(flat_fraction * len(contact)) + 1),
+                          replace=False)
+        idx = np.concatenate([contact, flat])
+        xs.append(feats[idx])
+        ys.append(target[idx])
+    x = torch.from_numpy(np.concatenate(xs))
+    y = torch.from_numpy(np.concatenate(ys))
+    module = PixelMLP()
+    opt = torch.optim.Adam(module.parameters(), lr=3e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)
+    loss_fn = nn.L1Loss()
+    batch = 4096
+    t0 = time.perf_counter()
+    mae = float("nan")
+    for epoch in range(epochs):
+        perm = torch.randperm(len(x))
+        total = 0.0
+        for start in range(0, len(x), batch):
+            sel = perm[start : start + batch]
+            opt.zero_grad()
+            loss = loss_fn(module(x[sel]), y[sel])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(sel)
+        sched.step()
+        mae = total / len(x)
+        if log and (epoch % 10 == 0 or epoch == epochs - 1):
+            log(f"epoch {epoch + 1}/{epochs}: L1 {mae:.4f} ({time.perf_counter() - t0:.0f} s)")
+    return MLPGradientModel(module), mae

@@ -1,0 +1,124 @@
+"""Point-cloud filtering of the paper (Sec. IV-B): flip the hole, threshold height, project
+to 2-D, and remove the background cluster with DBSCAN.
+
+Height maps are indentation in mm (H, W); points are sensor-frame (x, y) in mm, shape (N, 2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
+from sklearn.cluster import DBSCAN
+
+from plugins.sensor.heightmap import pixel_grid_mm
+
+
+def height_to_points(height_mm: np.ndarray, mm_per_pixel: float) -> np.ndarray:
+    """The height map as a 3-D cloud (H*W, 3): sensor-frame x, y and height, mm."""
+    xy = pixel_grid_mm(*height_mm.shape, mm_per_pixel)
+    return np.column_stack([xy, height_mm.ravel()])
+
+
+def masked_level(
+    height_mm: np.ndarray, mask: np.ndarray, mm_per_pixel: float, sigma_mm: float, step: int = 4
+) -> np.ndarray:
+    """A smooth surface through the heights where ``mask`` is set (normalised convolution).
+
+    Poisson integration of estimated gradients drifts by a few tenths of a mm across the
+    view. The reference surface of a touch (untouched gel around a peg, the housing face
+    around a hole) is smooth, so a wide Gaussian average over just those pixels follows the
+    drift, and extends it over the pixels it excludes. Computed on a coarser grid.
+    """
+    coarse_h = height_mm[::step, ::step]
+    coarse_m = mask[::step, ::step].astype(np.float64)
+    sigma = sigma_mm / (mm_per_pixel * step)
+    num = ndimage.gaussian_filter(coarse_h * coarse_m, sigma, mode="nearest")
+    den = ndimage.gaussian_filter(coarse_m, sigma, mode="nearest")
+    level = np.where(den > 1e-3, num / np.maximum(den, 1e-3), np.median(coarse_h[coarse_m > 0])
+                     if coarse_m.any() else 0.0)
+    zoom = (height_mm.shape[0] / level.shape[0], height_mm.shape[1] / level.shape[1])
+    up = ndimage.zoom(level, zoom, order=1, mode="nearest")
+    return up[: height_mm.shape[0], : height_mm.shape[1]]
+
+
+def peg_relative_height(
+    height_mm: np.ndarray, mm_per_pixel: float, sigma_mm: float | None = None
+) -> np.ndarray:
+    """Peg indentation above the untouched gel around it.
+
+    With ``sigma_mm`` the reference is a smooth surface through the untouched pixels (drift
+    removed, an addition to the paper); without it, the image median (the paper's global
+    level; a tip covers less than half the view).
+    """
+    rel = height_mm - np.median(height_mm)
+    if sigma_mm is None:
+        return rel
+    for _ in range(2):
+        untouched = rel < 0.5 * np.percentile(rel, 99.0)
+        rel = rel - masked_level(rel, untouched, mm_per_pixel, sigma_mm)
+    return rel
+
+
+def flipped_hole_height(
+    height_mm: np.ndarray, mm_per_pixel: float, sigma_mm: float | None = None
+) -> np.ndarray:
+    """The hole cloud flipped along z: 0 on the pressed housing face, positive in the opening
+    and wherever the face did not reach, so the hole becomes convex like the peg.
+
+    With ``sigma_mm`` the face level is a smooth surface through the pressed pixels (drift
+    removed); without it, the image's 95th percentile (the paper's global flip).
+    """
+    flipped = np.percentile(height_mm, 95.0) - height_mm
+    if sigma_mm is None:
+        return flipped
+    for _ in range(2):
+        face = flipped < 0.5 * np.percentile(flipped, 99.0)
+        flipped = flipped - masked_level(flipped, face, mm_per_pixel, sigma_mm)
+    return flipped
+
+
+def threshold_points(cloud: np.ndarray, z_threshold_mm: float) -> np.ndarray:
+    """Keep points higher than ``z_threshold_mm`` and project them to the plane: (N, 2)."""
+    return cloud[cloud[:, 2] > z_threshold_mm, :2]
+
+
+def hull_area(points: np.ndarray) -> float:
+    """Convex-hull area (mm²) of a 2-D cluster; 0 for degenerate clusters."""
+    if len(points) < 3:
+        return 0.0
+    try:
+        return float(ConvexHull(points).volume)  # in 2-D, ``volume`` is the area
+    except QhullError:
+        return 0.0
+
+
+def remove_background(
+    points: np.ndarray, eps_mm: float, min_samples: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """DBSCAN the hole points and drop the cluster with the largest convex-hull area.
+
+    Returns ``(kept_points, labels)``; noise points (label −1) are dropped too. When only one
+    cluster exists it is kept: a face that fills the view leaves no background.
+    """
+    if len(points) == 0:
+        return points, np.zeros(0, int)
+    labels = DBSCAN(eps=eps_mm, min_samples=min_samples).fit(points).labels_
+    clusters = [c for c in np.unique(labels) if c >= 0]
+    if len(clusters) <= 1:
+        return points[labels >= 0], labels
+    areas = {c: hull_area(points[labels == c]) for c in clusters}
+    background = max(areas, key=areas.get)
+    keep = (labels >= 0) & (labels != background)
+    return points[keep], labels
+
+
+def grid_subsample(points: np.ndarray, cell_mm: float) -> np.ndarray:
+    """One point (the cell mean) per ``cell_mm`` square: an even, deterministic thinning."""
+    if len(points) == 0:
+        return points
+    keys = np.floor(points / cell_mm).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 2))
+    np.add.at(sums, inverse.ravel(), points)
+    return sums / counts[:, None]

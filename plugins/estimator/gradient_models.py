@@ -1,0 +1,123 @@
+"""Gradient models: tactile image → surface gradient maps (gx, gy), per pixel (px/px).
+
+One small interface (:class:`GradientModel`) so models drop into the estimator by name:
+``mlp`` is the per-pixel MLP of Wang et al. (2021), 5 → 32 → 32 → 32 → 2 on
+(ΔR, ΔG, ΔB, x, y), where Δ is the image minus the no-contact background, as gs_sdk does.
+The paper's CNN (next issue) registers here under its own name.
+"""
+
+from __future__ import annotations
+
+import abc
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from cell.errors import EstimationError
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+def torch_threads(n: int = 1) -> None:
+    """Pin torch's intra-op threads (2-core cell PCs; oversubscription slows every call)."""
+    if torch.get_num_threads() != n:
+        torch.set_num_threads(n)
+
+
+class GradientModel(abc.ABC):
+    """Maps a tactile image (and its background) to gradient maps."""
+
+    name: str = ""
+
+    @abc.abstractmethod
+    def predict(self, image: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (gx, gy), each (H, W) float, px/px, from uint8 RGB (H, W, 3) frames."""
+
+    @abc.abstractmethod
+    def save(self, path: Path) -> None: ...
+
+    @classmethod
+    @abc.abstractmethod
+    def load(cls, path: Path) -> GradientModel: ...
+
+
+class PixelMLP(nn.Module):
+    """5 → 32 → 32 → 32 → 2 with ReLU (gs_sdk's calibration network)."""
+
+    def __init__(self, hidden: int = 32):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(5, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, 2),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def mlp_features(image: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """Per-pixel inputs (H*W, 5): colour difference in [-1, 1] and position in [0, 1]."""
+    h, w = image.shape[:2]
+    diff = (image.astype(np.float32) - background.astype(np.float32)) / 255.0
+    rows, cols = np.mgrid[0:h, 0:w].astype(np.float32)
+    return np.concatenate(
+        [diff.reshape(-1, 3), (cols / (w - 1)).reshape(-1, 1), (rows / (h - 1)).reshape(-1, 1)],
+        axis=1,
+    )
+
+
+class MLPGradientModel(GradientModel):
+    """Wang et al.'s per-pixel MLP."""
+
+    name = "mlp"
+
+    def __init__(self, module: PixelMLP | None = None):
+        self.module = (module or PixelMLP()).eval()
+
+    def predict(self, image, background):
+        if image.shape != background.shape:
+            raise EstimationError(
+                f"image {image.shape} and background {background.shape} differ in shape"
+            )
+        torch_threads()
+        feats = torch.from_numpy(mlp_features(image, background))
+        with torch.inference_mode():
+            out = self.module(feats).numpy()
+        h, w = image.shape[:2]
+        return out[:, 0].reshape(h, w), out[:, 1].reshape(h, w)
+
+    def save(self, path: Path) -> None:
+        arrays = {k: v.detach().numpy() for k, v in self.module.state_dict().items()}
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: Path) -> MLPGradientModel:
+        try:
+            data = np.load(path)
+        except (OSError, ValueError) as exc:
+            raise EstimationError(f"{path}: cannot read MLP weights ({exc})") from exc
+        module = PixelMLP()
+        state = {k: torch.from_numpy(data[k]) for k in data.files}
+        try:
+            module.load_state_dict(state)
+        except RuntimeError as exc:
+            raise EstimationError(f"{path}: weights do not fit the MLP ({exc})") from exc
+        return cls(module)
+
+
+#: Gradient models by name; each has shipped weights ``weights/<name>.npz``.
+MODELS: dict[str, type[GradientModel]] = {"mlp": MLPGradientModel}
+
+
+def load_model(name: str, path: Path | None = None) -> GradientModel:
+    """Load a gradient model by name, from ``path`` or the shipped weights."""
+    if name not in MODELS:
+        raise EstimationError(f"unknown gradient model {name!r}; known: {sorted(MODELS)}")
+    path = path or WEIGHTS_DIR / f"{name}.npz"
+    if not Path(path).exists():
+        raise EstimationError(f"{path}: no weights; run `cell calibrate --model {name}`")
+    return MODELS[name].load(Path(path))

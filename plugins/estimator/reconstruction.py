@@ -1,0 +1,31 @@
+"""Tactile image → gradient map → height map (mm), background subtracted (paper Sec. IV-A)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plugins.estimator.gradient_models import GradientModel
+from plugins.estimator.poisson import PoissonSolver
+
+
+class Reconstructor:
+    """Reconstructs indentation height maps with one gradient model and a cached solver."""
+
+    def __init__(self, model: GradientModel):
+        self.model = model
+        self._solvers: dict[tuple[int, int], PoissonSolver] = {}
+        self._background_height: dict[int, np.ndarray] = {}
+
+    def _solver(self, shape: tuple[int, int]) -> PoissonSolver:
+        if shape not in self._solvers:
+            self._solvers[shape] = PoissonSolver(*shape)
+        return self._solvers[shape]
+
+    def height_mm(self, image: np.ndarray, background: np.ndarray, mm_per_pixel: float) -> np.ndarray:
+        """Indentation (H, W) in mm: the frame's height minus the no-contact frame's height."""
+        solver = self._solver(image.shape[:2])
+        key = hash(background.tobytes())
+        if key not in self._background_height:
+            self._background_height = {key: solver.solve(*self.model.predict(background, background))}
+        gx, gy = self.model.predict(image, background)
+        return (solver.solve(gx, gy) - self._background_height[key]) * mm_per_pixel

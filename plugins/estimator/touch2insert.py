@@ -1,0 +1,100 @@
+"""The Touch2Insert estimator (``touch2insert``): the paper's pipeline, section by section.
+
+1. Reconstruct (IV-A): gradient model → Poisson (DCT) → height (mm), background subtracted.
+2. Filter (IV-B): flip the hole, keep points higher than ``z_threshold_mm``, project to 2-D,
+   DBSCAN the hole points and drop the cluster with the largest convex hull.
+3. Register (IV-C): 2-D ICP from ``360 / icp_init_step_deg`` initial rotations; the
+   hypothesis with the highest inlier ratio gives ``T_sp_sh``.
+
+Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
+that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
+Parameters come from the recipe's ``process`` block; plugin params choose the gradient model.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame
+from cell.errors import EstimationError
+from plugins.estimator import filtering
+from plugins.estimator.gradient_models import load_model
+from plugins.estimator.reconstruction import Reconstructor
+from plugins.estimator.registration import margin_to_rival, multi_start_icp
+
+PARAMS = {"gradient_model", "weights", "ambiguity_margin", "subsample_mm", "level_sigma_mm"}
+
+
+class Touch2InsertEstimator(Estimator):
+    """Reconstruct, filter, register."""
+
+    def __init__(self, params: dict[str, Any], context: PluginContext):
+        unknown = set(params) - PARAMS
+        if unknown:
+            raise EstimationError(f"touch2insert: unknown params {sorted(unknown)}; known {sorted(PARAMS)}")
+        self.recipe = context.recipe
+        self.model_name = str(params.get("gradient_model", "mlp"))
+        weights = params.get("weights")
+        self.reconstructor = Reconstructor(
+            load_model(self.model_name, Path(weights) if weights else None)
+        )
+        self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
+        self.subsample_mm = float(params.get("subsample_mm", 0.12))
+        # Gaussian width (mm) of the reference surface that removes integration drift
+        # (see filtering.masked_level); None = the paper's global levels.
+        self.level_sigma_mm = params.get("level_sigma_mm", 2.0)
+
+    def health(self) -> dict[str, Any]:
+        return {"ok": True, "gradient_model": self.model_name}
+
+    def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
+        """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
+        proc = self.recipe.process
+        peg_h = filtering.peg_relative_height(
+            self.reconstructor.height_mm(peg.image, background.image, peg.mm_per_pixel),
+            peg.mm_per_pixel, self.level_sigma_mm,
+        )
+        hole_h = self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel)
+        peg_pts = filtering.threshold_points(
+            filtering.height_to_points(peg_h, peg.mm_per_pixel), proc.z_threshold_mm
+        )
+        hole_pts = filtering.threshold_points(
+            filtering.height_to_points(
+                filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm),
+                hole.mm_per_pixel,
+            ),
+            proc.z_threshold_mm,
+        )
+        hole_pts = filtering.grid_subsample(hole_pts, self.subsample_mm)
+        hole_pts, _ = filtering.remove_background(
+            hole_pts, proc.dbscan_eps_mm, proc.dbscan_min_samples
+        )
+        return peg_h, hole_h, filtering.grid_subsample(peg_pts, self.subsample_mm), hole_pts
+
+    def estimate(self, peg, hole, background) -> Estimate:
+        if background is None:
+            raise EstimationError("touch2insert needs the sensor's no-contact background frame")
+        t0 = time.perf_counter()
+        proc = self.recipe.process
+        peg_h, hole_h, peg_pts, hole_pts = self.filtered_clouds(peg, hole, background)
+        if len(peg_pts) < 10:
+            raise EstimationError(f"only {len(peg_pts)} peg points above z_threshold_mm")
+        if len(hole_pts) < 10:
+            raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
+        hyps = multi_start_icp(
+            peg_pts, hole_pts, proc.icp_init_step_deg, proc.icp_max_iterations,
+            proc.icp_inlier_distance_mm,
+        )
+        best = hyps[0]
+        margin = margin_to_rival(
+            hyps, self.recipe.symmetry_deg, max(0.5, 5 * proc.icp_inlier_distance_mm), 10.0
+        )
+        return Estimate(
+            T_sp_sh=best.transform, confidence=best.inlier_ratio, inlier_ratio=best.inlier_ratio,
+            margin=margin, ambiguous=margin < self.ambiguity_margin,
+            method=f"touch2insert[{self.model_name}]", elapsed_s=time.perf_counter() - t0,
+            peg_points_mm=peg_pts, hole_points_mm=hole_pts, peg_height_mm=peg_h,
+            hole_height_mm=hole_h,
+        )

@@ -1,0 +1,122 @@
+"""Simulated GelSight Mini: Taxim renders what lies under the sensor in the simulated world.
+
+Rendering uses the ``taxim`` package (JAX CPU backend) with its bundled
+``CALIB_GELSIGHT_MINI`` calibration, at 240×320 pixels of 18.88 / 320 = 0.0590 mm (the Mini's
+18.88 × 14.16 mm sensing area; tactile_mnist constants). The calibration's params.json is the
+480×640 one at 0.0295 mm/px, i.e. the same field of view at twice the resolution; we override
+the sensor block to 240×320 and the matching pixel size (verified by
+``tests/test_sensor_sim.py``: a rendered shape's contact lands where it was commanded).
+
+Each frame carries its ``mm_per_pixel`` and, in simulation, the ground truth: the deformed
+gel surface Taxim rendered and its gradients.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+
+from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor
+from cell.errors import DeviceError
+from plugins.sensor.heightmap import FAR_MM, part_height_map
+from plugins.sensor.noise import NoiseModel
+
+HEIGHT_PX, WIDTH_PX = 240, 320
+MM_PER_PIXEL = 18.88 / WIDTH_PX
+
+
+@functools.lru_cache(maxsize=4)
+def taxim_renderer(height: int = HEIGHT_PX, width: int = WIDTH_PX, mm_per_pixel: float = MM_PER_PIXEL):
+    """One Taxim instance per process and size (its JIT compile takes a few seconds)."""
+    from taxim import CALIB_GELSIGHT_MINI, Taxim
+
+    params = {"sensor": {"h": height, "w": width, "pixmm": mm_per_pixel}}
+    return Taxim(calib_folder=CALIB_GELSIGHT_MINI, params=params, backend="jax")
+
+
+def render(height_map_mm: np.ndarray, press_depth_mm: float, mm_per_pixel: float = MM_PER_PIXEL):
+    """Render a height map pressed ``press_depth_mm`` into the gel.
+
+    Returns ``(image uint8 (H, W, 3), gel_height_mm (H, W), contact_mask (H, W))`` where the gel
+    height is the indentation (mm, ≥ 0) of the deformed gel surface that was rendered.
+    """
+    h, w = height_map_mm.shape
+    sim = taxim_renderer(h, w, mm_per_pixel)
+    img = sim.render(height_map_mm, with_shadow=True, press_depth=press_depth_mm)
+    shifted = height_map_mm - height_map_mm.min() - press_depth_mm
+    # Taxim keeps its gel model private; this is the very function its renderer calls.
+    deformed, mask = sim._TaximJax__compute_gel_pad_deformation(shifted.astype(np.float32))
+    gel_height = -np.asarray(deformed, dtype=np.float64)
+    image = np.clip(np.asarray(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return image, gel_height, np.asarray(mask)
+
+
+def no_contact_image(height: int = HEIGHT_PX, width: int = WIDTH_PX) -> np.ndarray:
+    """The rendered background (nothing touching the gel), uint8 (H, W, 3)."""
+    sim = taxim_renderer(height, width, MM_PER_PIXEL)
+    flat = np.full((height, width), FAR_MM, np.float32)
+    img = sim.render(flat, with_shadow=True, press_depth=None)
+    return np.clip(np.asarray(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
+def gradients(gel_height_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients (mm per mm) of a height map along x (columns) and y (rows)."""
+    gy, gx = np.gradient(gel_height_mm)
+    return gx, gy
+
+
+class TaximSensor(TactileSensor):
+    """The simulated sensor plugin (``taxim_sim``).
+
+    Params: ``pixel_noise_sigma`` (grey levels), ``illumination_drift`` and
+    ``exposure_drift`` (relative, per frame). The press depth comes from the recipe.
+    """
+
+    def __init__(self, params: dict[str, Any], context: PluginContext):
+        unknown = set(params) - {"pixel_noise_sigma", "illumination_drift", "exposure_drift"}
+        if unknown:
+            raise DeviceError(f"taxim_sim: unknown params {sorted(unknown)}")
+        self.recipe = context.recipe
+        self.world = context.world
+        if self.world is None:
+            raise DeviceError("taxim_sim needs a simulated world (a cell config with simulation:)")
+        self.noise = NoiseModel(
+            pixel_sigma=float(params.get("pixel_noise_sigma", 1.0)),
+            illumination_drift=float(params.get("illumination_drift", 0.01)),
+            exposure_drift=float(params.get("exposure_drift", 0.01)),
+            rng=np.random.default_rng([context.seed, 1]),
+        )
+        self._background: np.ndarray | None = None
+
+    def connect(self) -> None:
+        taxim_renderer()
+
+    def health(self) -> dict[str, Any]:
+        return {"ok": True, "device": "Taxim GelSight Mini (simulated)", "px_mm": MM_PER_PIXEL}
+
+    def background(self) -> TactileFrame:
+        if self._background is None:
+            self._background = no_contact_image()
+        img = self.noise.apply(self._background)
+        return TactileFrame(img, MM_PER_PIXEL, self.world.clock_s, None, None)
+
+    def capture(self, kind: str) -> TactileFrame:
+        fault = self.world.faults.get("sensor")
+        if fault:
+            raise DeviceError(f"taxim_sim: {fault}")
+        T_w_s = self.world.T_w_sensor()
+        if kind == "peg":
+            T_w_part = self.world.T_w_jig
+        elif kind == "hole":
+            T_w_part = self.world.T_w_hole
+        else:
+            raise DeviceError(f"taxim_sim: cannot capture {kind!r}")
+        T_s_part = T_w_s.inverse() @ T_w_part
+        hm = part_height_map(self.recipe, kind, T_s_part, (HEIGHT_PX, WIDTH_PX), MM_PER_PIXEL)
+        image, gel, mask = render(hm, self.recipe.process.press_depth_mm)
+        gx, gy = gradients(gel)
+        truth = SimTruth(gel, gx, gy, mask, T_s_part)
+        self.world.advance(0.5)  # press, settle, grab (simulated seconds)
+        return TactileFrame(self.noise.apply(image), MM_PER_PIXEL, self.world.clock_s, kind, truth)
