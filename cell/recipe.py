@@ -142,7 +142,9 @@ class Hole(StrictModel):
     chamfer_mm: Annotated[float, Field(ge=0, le=1.5)] = Field(
         description="lead-in chamfer width around the opening (mm)"
     )
-    chamfer_angle_deg: Annotated[float, Field(gt=0, lt=90)] = 45.0
+    chamfer_angle_deg: Annotated[float, Field(gt=0, lt=90)] = Field(
+        default=45.0, description="angle between the chamfer surface and the insertion axis"
+    )
     depth_mm: PositiveMm
     face: Shape | None = Field(
         default=None, description="outline of the flat housing face; None = fills the sensor"
@@ -164,10 +166,12 @@ class Process(StrictModel):
     icp_init_step_deg: Annotated[float, Field(gt=0, le=180)] = 10.0
     icp_max_iterations: Annotated[int, Field(ge=1)] = 40
     icp_inlier_distance_mm: PositiveMm = 0.12
-    lateral_stiffness_n_per_mm: PositiveMm = 1.5
-    rotational_stiffness_nmm_per_deg: PositiveMm = 2.0
+    lateral_stiffness_n_per_mm: PositiveMm = 1.0
+    rotational_stiffness_nmm_per_deg: PositiveMm = 20.0
     insertion_depth_mm: PositiveMm
-    insertion_force_n: PositiveMm = 4.0
+    insertion_force_n: PositiveMm = Field(
+        default=4.0, description="nominal mating force (detents), felt at the end of the stroke"
+    )
     force_limit_n: PositiveMm
     retouch_retries: Annotated[int, Field(ge=0, le=10)] = 2
     retouch_offset_mm: NonNegativeMm = 0.5

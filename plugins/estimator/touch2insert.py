@@ -92,8 +92,9 @@ class Touch2InsertEstimator(Estimator):
             hyps, self.recipe.symmetry_deg, max(0.5, 5 * proc.icp_inlier_distance_mm), 10.0
         )
         return Estimate(
-            T_sp_sh=best.transform, confidence=best.inlier_ratio, inlier_ratio=best.inlier_ratio,
-            margin=margin, ambiguous=margin < self.ambiguity_margin,
+            T_sp_sh=best.transform, confidence=float(best.inlier_ratio),
+            inlier_ratio=float(best.inlier_ratio), margin=float(margin),
+            ambiguous=bool(margin < self.ambiguity_margin),
             method=f"touch2insert[{self.model_name}]", elapsed_s=time.perf_counter() - t0,
             peg_points_mm=peg_pts, hole_points_mm=hole_pts, peg_height_mm=peg_h,
             hole_height_mm=hole_h,

@@ -79,8 +79,8 @@ class TaximSensor(TactileSensor):
         if unknown:
             raise DeviceError(f"taxim_sim: unknown params {sorted(unknown)}")
         self.recipe = context.recipe
-        self.world = context.world
-        if self.world is None:
+        self.context = context
+        if context.world is None:
             raise DeviceError("taxim_sim needs a simulated world (a cell config with simulation:)")
         self.noise = NoiseModel(
             pixel_sigma=float(params.get("pixel_noise_sigma", 1.0)),
@@ -89,6 +89,11 @@ class TaximSensor(TactileSensor):
             rng=np.random.default_rng([context.seed, 1]),
         )
         self._background: np.ndarray | None = None
+
+    @property
+    def world(self):
+        """The simulated world of the current cycle."""
+        return self.context.world
 
     def connect(self) -> None:
         taxim_renderer()

@@ -22,8 +22,8 @@ process:
   icp_init_step_deg: 10
   icp_max_iterations: 40
   icp_inlier_distance_mm: 0.1
-  lateral_stiffness_n_per_mm: 1.5
-  rotational_stiffness_nmm_per_deg: 2.0
+  lateral_stiffness_n_per_mm: 1.0        # Cartesian stiffness of the insertion controller
+  rotational_stiffness_nmm_per_deg: 20.0 # about the insertion axis (≈ 1.15 N·m/rad)
   insertion_depth_mm: 5.0
   insertion_force_n: 8.0
   force_limit_n: 15.0

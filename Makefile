@@ -1,0 +1,25 @@
+# Two commands: `make demo` and `make test`. Both create .venv and install with constraints.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/cell run usb_c --cycles 20 --seed 0
+
+test: $(STAMP)
+	$(BIN)/ruff check cell plugins tests
+	$(BIN)/python -m pytest
+
+diagram: $(STAMP)
+	$(BIN)/cell machine --diagram --output docs/state-machine.mmd
+
+.PHONY: install demo test diagram

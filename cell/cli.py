@@ -1,0 +1,190 @@
+"""The ``cell`` command: run cycles, check recipes, list plugins, draw the machine, calibrate."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from cell import registry
+from cell.errors import CellError, RecipeError
+from cell.recipe import json_schemas, load_any
+
+app = typer.Typer(help="touch2insert cell controller: insert connectors by touch.",
+                  no_args_is_help=True, add_completion=False)
+recipes_app = typer.Typer(help="Check connector recipes and cell configs.", no_args_is_help=True)
+plugins_app = typer.Typer(help="Inspect installed plugins.", no_args_is_help=True)
+app.add_typer(recipes_app, name="recipes")
+app.add_typer(plugins_app, name="plugins")
+err = Console(stderr=True)
+out = Console()
+
+
+def _fail(message: str, code: int = 2) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, markup=True)
+    raise typer.Exit(code)
+
+
+@app.command()
+def run(
+    recipe: str = typer.Argument(..., help="connector recipe file, or a name in recipes/connectors"),
+    cell: Path = typer.Option(Path("recipes/cells/sim.yaml"), help="cell config (plugins, frames)"),
+    cycles: int = typer.Option(1, min=1, help="number of insertion attempts"),
+    seed: int = typer.Option(0, help="seed of the simulated world and sensor noise"),
+    estimator: str | None = typer.Option(None, help="estimator plugin name (overrides the cell's)"),
+    log_dir: Path = typer.Option(Path("logs"), help="folder for the per-cycle MCAP logs"),
+    json_lines: bool = typer.Option(False, "--json", help="print one JSON object per cycle"),
+) -> None:
+    """Run insertion cycles; one line per cycle, then a summary. Exit 1 if any cycle failed."""
+    from cell.runner import Runner, resolve_recipe, summarize
+
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):  # first Ctrl-C: e-stop the cycle into the safe state
+        if stop["requested"]:
+            raise KeyboardInterrupt
+        stop["requested"] = True
+        err.print("[yellow]e-stop requested: finishing in the safe state[/]")
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        runner = Runner(resolve_recipe(recipe), cell, seed, estimator, log_dir,
+                        estop_requested=lambda: stop["requested"])
+    except CellError as exc:
+        _fail(str(exc))
+    results = []
+    label = runner.cell.estimator.plugin + (" (ORACLE: simulator ground truth)" if
+                                            getattr(runner.estimator, "is_oracle", False) else "")
+    if not json_lines:
+        out.print(f"[bold]{runner.recipe.name}[/] on cell [bold]{runner.cell.name}[/], "
+                  f"estimator {label}, seed {seed}, {cycles} cycle(s)")
+    progress = Progress(TextColumn("cycles"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        console=err, transient=True, disable=json_lines or cycles == 1)
+    with progress:
+        task = progress.add_task("cycles", total=cycles)
+        for res in runner.run(cycles):
+            results.append(res)
+            if json_lines:
+                print(json.dumps(res.as_json()), flush=True)
+            else:
+                e = res.error
+                err_txt = f"err {e['trans_mm']:.3f} mm {e['rot_deg']:.2f}°" if e else "err n/a"
+                colour = "green" if res.outcome == "success" else "red"
+                progress.console.print(
+                    f"cycle {res.cycle:3d}  [{colour}]{res.outcome:7s}[/]  {err_txt:24s} "
+                    f"cycle {res.cycle_s:5.2f} s  {res.cause if res.outcome != 'success' else ''}",
+                    highlight=False)
+            progress.advance(task)
+            if stop["requested"]:
+                break
+    runner.close()
+    s = summarize(results)
+    if not json_lines:
+        t = Table(title="summary", show_header=False)
+        t.add_row("success", f"{s['success']}/{s['cycles']} ({100 * s['success_rate']:.1f} %)")
+        if s["mean_trans_mm"] is not None:
+            t.add_row("translation error", f"mean {s['mean_trans_mm']:.3f} mm, worst {s['max_trans_mm']:.3f} mm")
+            t.add_row("rotation error", f"mean {s['mean_rot_deg']:.2f}°, worst {s['max_rot_deg']:.2f}°")
+        if s["median_estimate_s"] is not None:
+            t.add_row("median estimate time", f"{s['median_estimate_s']:.3f} s")
+        t.add_row("median cycle time", f"{s['median_cycle_s']:.2f} s (wall)")
+        for cause, n in s["failure_causes"].items():
+            t.add_row("failure", f"{n} × {cause}")
+        t.add_row("logs", str(log_dir))
+        out.print(t)
+    raise typer.Exit(0 if s["success"] == s["cycles"] else 1)
+
+
+@recipes_app.command("validate")
+def recipes_validate(paths: list[Path] = typer.Argument(..., help="recipe or cell YAML files")) -> None:
+    """Validate files; prints OK or every error with file, field path and expectation."""
+    bad = 0
+    for p in paths:
+        try:
+            obj = load_any(p)
+        except RecipeError as exc:
+            bad += 1
+            err.print(str(exc), highlight=False, markup=False)
+            continue
+        extra = f" (clearance {obj.clearance_mm():.3f} mm)" if hasattr(obj, "clearance_mm") else ""
+        out.print(f"OK {p}: {type(obj).__name__} {obj.name!r}{extra}", highlight=False)
+    raise typer.Exit(1 if bad else 0)
+
+
+@recipes_app.command("schema")
+def recipes_schema() -> None:
+    """Print the JSON Schemas of connector recipes and cell configs."""
+    print(json.dumps(json_schemas(), indent=2))
+
+
+@plugins_app.command("list")
+def plugins_list() -> None:
+    """Show every plugin found through entry points, with its origin."""
+    t = Table("role", "name", "target", "from")
+    for info in registry.available():
+        t.add_row(info.role, info.name, info.target, f"{info.distribution} {info.version}")
+    out.print(t)
+
+
+@app.command()
+def machine(
+    diagram: bool = typer.Option(False, "--diagram", help="write the state diagram (mermaid)"),
+    output: Path | None = typer.Option(None, help="file to write (default: stdout)"),
+) -> None:
+    """Describe the cycle's state machine."""
+    from cell.sequence import STATES, mermaid_diagram
+
+    if not diagram:
+        out.print("states: " + ", ".join(STATES))
+        return
+    text = mermaid_diagram()
+    if output:
+        output.write_text(text)
+        out.print(f"wrote {output}")
+    else:
+        sys.stdout.write(text)
+
+
+@app.command()
+def calibrate(
+    model: str = typer.Option("mlp", help="gradient model to train"),
+    frames: int = typer.Option(50, min=5, help="number of simulated 4 mm sphere presses"),
+    seed: int = typer.Option(0, help="seed of press positions, depths and noise"),
+    epochs: int = typer.Option(40, min=1),
+    output: Path | None = typer.Option(None, help="weights file (default: the shipped one)"),
+) -> None:
+    """Retrain a gradient model from scratch on simulated sphere presses (never on connectors)."""
+    import numpy as np
+
+    from plugins.estimator import calibration
+    from plugins.estimator.gradient_models import WEIGHTS_DIR
+
+    if model != "mlp":
+        _fail(f"calibration of {model!r} is not implemented yet (only 'mlp')")
+    with Progress(TextColumn("rendering presses"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err) as progress:
+        task = progress.add_task("render", total=frames)
+        data, background = calibration.sphere_presses(frames, seed,
+                                                      progress=lambda i: progress.update(task, completed=i))
+    det = [np.hypot(f.detected_center_px[0] - f.true_center_px[0],
+                    f.detected_center_px[1] - f.true_center_px[1]) for f in data]
+    out.print(f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
+              f"(labels use the annotation)")
+    trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
+    path = output or WEIGHTS_DIR / f"{model}.npz"
+    trained.save(path)
+    out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
+
+
+def main() -> None:  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

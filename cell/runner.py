@@ -1,0 +1,208 @@
+"""Wires a cell config and a recipe into runs of cycles; run ids; outcomes.
+
+A run is ``cycles`` insertion attempts with one seed. In simulation each cycle perturbs the
+true hole like the paper's real-robot protocol (Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°), seeded
+by ``(seed, cycle)``, so a run is reproducible cycle by cycle.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell import __version__, registry
+from cell.contracts import PluginContext
+from cell.errors import PluginError
+from cell.geometry import SE2, pose_error
+from cell.recipe import CellConfig, ConnectorRecipe, load_cell, load_recipe
+from cell.sequence import Cycle, Plugins
+from cell.world import SimWorld
+
+
+@dataclass
+class CycleResult:
+    """One cycle's summary line (what ``cell run`` prints)."""
+
+    cycle: int
+    outcome: str
+    cause: str
+    failed_state: str
+    estimate: dict[str, float] | None
+    truth: dict[str, float] | None
+    error: dict[str, float] | None
+    cycle_s: float
+    sim_s: float | None
+    estimate_s: float | None
+    retouches: int
+    log: str
+    estimator: str
+    oracle: bool
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "cycle": self.cycle, "outcome": self.outcome, "cause": self.cause,
+            "failed_state": self.failed_state, "estimate": self.estimate, "truth": self.truth,
+            "error": self.error, "cycle_s": round(self.cycle_s, 4), "sim_s": self.sim_s,
+            "estimate_s": self.estimate_s, "retouches": self.retouches, "log": self.log,
+            "estimator": self.estimator, "oracle": self.oracle,
+        }
+
+
+def _instantiate(role: str, choice, context: PluginContext, extra: dict | None = None):
+    cls = registry.load(role, choice.plugin)
+    params = dict(choice.params)
+    params.update(extra or {})
+    try:
+        obj = cls(params, context)
+    except PluginError:
+        raise
+    except Exception as exc:
+        raise PluginError(f"{role} plugin {choice.plugin!r} failed to start: {exc}") from exc
+    obj.plugin_name = choice.plugin
+    return obj
+
+
+class Runner:
+    """Runs cycles of one recipe on one cell."""
+
+    def __init__(self, recipe_path: str | Path, cell_path: str | Path, seed: int = 0,
+                 estimator: str | None = None, log_dir: str | Path = "logs",
+                 estop_requested: Callable[[], bool] = lambda: False):
+        self.recipe_path, self.cell_path = Path(recipe_path), Path(cell_path)
+        self.recipe: ConnectorRecipe = load_recipe(self.recipe_path)
+        self.cell: CellConfig = load_cell(self.cell_path)
+        if estimator:
+            self.cell = self.cell.model_copy(update={"estimator": self.cell.estimator.model_copy(
+                update={"plugin": estimator, "params": {} if estimator != self.cell.estimator.plugin
+                        else self.cell.estimator.params})})
+        self.seed = seed
+        self.log_dir = Path(log_dir)
+        self.estop_requested = estop_requested
+        self.world: SimWorld | None = None
+        f = self.cell.frames
+        if self.cell.simulation is not None:
+            self.world = SimWorld(f.T_w_hole_nominal.to_se2(), f.T_w_jig.to_se2(),
+                                  f.T_ee_sensor.to_se2(), np.random.default_rng(seed))
+        self.context = PluginContext(self.recipe, seed, self.world)
+        self.sensor = _instantiate("sensor", self.cell.sensor, self.context)
+        self.robot = _instantiate("robot", self.cell.robot, self.context)
+        self.estimator = _instantiate("estimator", self.cell.estimator, self.context)
+        for plugin in (self.sensor, self.robot, self.estimator):
+            plugin.connect()
+
+    def metadata(self, cycle: int, run_id: str) -> dict[str, str]:
+        c = self.cell
+        return {
+            "run_id": run_id, "cycle": str(cycle), "software": f"touch2insert {__version__}",
+            "recipe": self.recipe.name, "recipe_hash": self.recipe.content_hash(),
+            "cell": c.name, "cell_hash": c.content_hash(), "seed": str(self.seed),
+            **{f"plugin.{role}": f"{getattr(c, role).plugin} ({registry.version_of(role, getattr(c, role).plugin)})"
+               for role in ("sensor", "robot", "estimator", "logger")},
+            "oracle_estimator": str(bool(getattr(self.estimator, "is_oracle", False))).lower(),
+        }
+
+    def _new_world_cycle(self, cycle: int) -> None:
+        if self.world is None:
+            return
+        sim = self.cell.simulation
+        rng = np.random.default_rng([self.seed, cycle])
+        w = self.world
+        w.T_w_hole = SimWorld.perturbed_hole(self.cell.frames.T_w_hole_nominal.to_se2(), rng,
+                                             sim.hole_offset_mm, sim.hole_rotation_deg)
+        w.rng, w.peg_in_jig, w.peg_in_gripper, w.clock_s = rng, True, None, 0.0
+        w.T_w_ee, w.z_ee_mm = self.cell.frames.T_w_jig.to_se2(), self.cell.frames.safe_height_mm
+
+    def run_cycle(self, cycle: int) -> CycleResult:
+        """Run one cycle, log it, and summarise it."""
+        self._new_world_cycle(cycle)
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+        run_id = f"{self.recipe.name}-{stamp}-s{self.seed}-c{cycle:03d}-{uuid.uuid4().hex[:6]}"
+        logger = _instantiate("logger", self.cell.logger, self.context,
+                              {"log_dir": str(self.log_dir), "start_ns": time.time_ns()})
+        attachments = {"recipe.yaml": self.recipe_path.read_bytes(),
+                       "cell.yaml": self.cell_path.read_bytes()}
+        t0 = time.perf_counter()
+        path = logger.open_cycle(run_id, self.metadata(cycle, run_id), attachments)
+        try:
+            record = Cycle(self.recipe, self.cell, Plugins(self.sensor, self.robot, self.estimator,
+                                                           logger), self.world,
+                           self.estop_requested).run()
+        finally:
+            logger.close_cycle()
+        elapsed = time.perf_counter() - t0
+        est = record.estimate
+        truth = error = None
+        if record.peg is not None and record.hole is not None and record.peg.truth and record.hole.truth:
+            T_true = record.hole.truth.T_s_part @ record.peg.truth.T_s_part.inverse()
+            truth = T_true.as_dict()
+            if est is not None:
+                et, er = pose_error(est.T_sp_sh, T_true, self.recipe.symmetry_deg)
+                error = {"trans_mm": et, "rot_deg": er}
+        return CycleResult(
+            cycle, record.outcome, record.cause, record.failed_state,
+            None if est is None else {"x_mm": est.T_sp_sh.x_mm, "y_mm": est.T_sp_sh.y_mm,
+                                      "theta_deg": est.T_sp_sh.theta_deg,
+                                      "confidence": est.confidence, "ambiguous": est.ambiguous},
+            truth, error, elapsed, None if self.world is None else self.world.clock_s,
+            record.estimate_wall_s if est is not None else None, record.retouches, path,
+            self.cell.estimator.plugin, bool(getattr(self.estimator, "is_oracle", False)),
+        )
+
+    def run(self, cycles: int) -> Iterator[CycleResult]:
+        for i in range(cycles):
+            yield self.run_cycle(i)
+
+    def close(self) -> None:
+        for plugin in (self.sensor, self.robot, self.estimator):
+            try:
+                plugin.close()
+            except Exception:  # closing must not mask the run's result
+                pass
+
+
+def default_cell_path() -> Path:
+    return Path("recipes/cells/sim.yaml")
+
+
+def resolve_recipe(name_or_path: str) -> Path:
+    """A recipe path, or a connector name looked up in ``recipes/connectors``."""
+    p = Path(name_or_path)
+    if p.exists() or p.suffix in (".yaml", ".yml"):
+        return p
+    return Path("recipes/connectors") / f"{name_or_path}.yaml"
+
+
+def cause_category(cause: str) -> str:
+    """The state and the first clause of a failure cause: "stiffness_insert: jammed at"."""
+    state, _, rest = cause.partition(": ")
+    clause = re.split(r"[:,(]| \d", rest, maxsplit=1)[0].strip()
+    return f"{state}: {clause}" if rest else cause
+
+
+def summarize(results: list[CycleResult]) -> dict[str, Any]:
+    n = len(results)
+    ok = sum(r.outcome == "success" for r in results)
+    errs = [r.error for r in results if r.error]
+    est_t = [r.estimate_s for r in results if r.estimate_s is not None]
+    causes: dict[str, int] = {}
+    for r in results:
+        if r.outcome != "success":
+            causes[cause_category(r.cause)] = causes.get(cause_category(r.cause), 0) + 1
+    return {
+        "cycles": n, "success": ok, "success_rate": ok / n if n else 0.0,
+        "mean_trans_mm": float(np.mean([e["trans_mm"] for e in errs])) if errs else None,
+        "max_trans_mm": float(np.max([e["trans_mm"] for e in errs])) if errs else None,
+        "mean_rot_deg": float(np.mean([e["rot_deg"] for e in errs])) if errs else None,
+        "max_rot_deg": float(np.max([e["rot_deg"] for e in errs])) if errs else None,
+        "median_estimate_s": float(np.median(est_t)) if est_t else None,
+        "median_cycle_s": float(np.median([r.cycle_s for r in results])) if results else None,
+        "failure_causes": causes,
+    }

@@ -1,0 +1,253 @@
+"""The cycle's state machine (``transitions``): one insertion attempt.
+
+    idle → grasp_from_jig → approach → touch → estimate → pre_insert → stiffness_insert → done
+                                         ↑________│ (re-touch while confidence is low)
+    any working state ── fault / e-stop / timeout / force limit ──► safe ──► aborted
+
+``grasp_from_jig`` also touches the peg tip while it sits in the jig (the peg frame), then
+grasps it; ``touch`` presses the hole face at the vision-given nominal pose, shifted by
+``retouch_offset_mm`` on every re-touch. ``safe`` stops, retracts to the safe height and
+releases. Every transition is logged before the next state's work begins.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from transitions import Machine
+
+from cell.contracts import Estimate, InsertionResult, RunLogger, TactileFrame
+from cell.errors import CellError, CycleTimeout, EmergencyStop, EstimationError
+from cell.geometry import SE2, ee_target
+from cell.recipe import CellConfig, ConnectorRecipe
+
+WORK_STATES = ["grasp_from_jig", "approach", "touch", "estimate", "pre_insert", "stiffness_insert"]
+STATES = ["idle", *WORK_STATES, "done", "safe", "aborted"]
+TRANSITIONS = [
+    {"trigger": "start", "source": "idle", "dest": "grasp_from_jig"},
+    {"trigger": "grasped", "source": "grasp_from_jig", "dest": "approach"},
+    {"trigger": "arrived", "source": "approach", "dest": "touch"},
+    {"trigger": "touched", "source": "touch", "dest": "estimate"},
+    {"trigger": "confident", "source": "estimate", "dest": "pre_insert"},
+    {"trigger": "retouch", "source": "estimate", "dest": "touch"},
+    {"trigger": "positioned", "source": "pre_insert", "dest": "stiffness_insert"},
+    {"trigger": "inserted", "source": "stiffness_insert", "dest": "done"},
+    {"trigger": "fault", "source": ["idle", *WORK_STATES], "dest": "safe"},
+    {"trigger": "secured", "source": "safe", "dest": "aborted"},
+]
+
+
+def mermaid_diagram() -> str:
+    """The state diagram in mermaid syntax (what the README shows)."""
+    lines = ["stateDiagram-v2", "    [*] --> idle"]
+    for t in TRANSITIONS:
+        sources = t["source"] if isinstance(t["source"], list) else [t["source"]]
+        for s in sources:
+            lines.append(f"    {s} --> {t['dest']}: {t['trigger']}")
+    lines += ["    done --> [*]", "    aborted --> [*]"]
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class Plugins:
+    """The four plugin instances a cycle runs with."""
+
+    sensor: Any
+    robot: Any
+    estimator: Any
+    logger: RunLogger
+
+
+@dataclass
+class CycleRecord:
+    """What a cycle produced; filled in as it runs."""
+
+    outcome: str = "running"
+    cause: str = ""
+    failed_state: str = ""
+    peg: TactileFrame | None = None
+    hole: TactileFrame | None = None
+    background: TactileFrame | None = None
+    estimate: Estimate | None = None
+    insertion: InsertionResult | None = None
+    retouches: int = 0
+    state_times: list[tuple[str, float]] = field(default_factory=list)
+    estimate_wall_s: float = 0.0
+
+
+class Cycle:
+    """One insertion attempt driven by the state machine; the model of ``transitions``."""
+
+    def __init__(self, recipe: ConnectorRecipe, cell: CellConfig, plugins: Plugins,
+                 world: Any = None, estop_requested=lambda: False):
+        self.recipe, self.cell, self.p, self.world = recipe, cell, plugins, world
+        self.frames = cell.frames
+        self.record = CycleRecord()
+        self._estop = estop_requested
+        self._t0 = time.perf_counter()
+        self.machine = Machine(model=self, states=STATES, transitions=TRANSITIONS,
+                               initial="idle", auto_transitions=False,
+                               after_state_change="_log_transition", send_event=True)
+
+    # ------------------------------------------------------------------ clock & logging
+    def now(self) -> float:
+        """Cycle time (s): simulated time in simulation, wall time otherwise."""
+        return self.world.clock_s if self.world is not None else time.perf_counter() - self._t0
+
+    def _log_transition(self, event) -> None:
+        source = event.transition.source
+        self.record.state_times.append((self.state, self.now()))
+        self.p.logger.state(self.now(), source, self.state, event.event.name)
+
+    def _log_pose(self) -> None:
+        pose, z = self.p.robot.pose()
+        self.p.logger.pose(self.now(), "world", "ee", pose, z)
+
+    # ------------------------------------------------------------------------ actions
+    def _grasp_from_jig(self) -> None:
+        f, safe_z = self.frames, self.frames.safe_height_mm
+        jig = f.T_w_jig.to_se2()
+        sensor_over_jig = jig @ f.T_ee_sensor.to_se2().inverse()
+        self.p.robot.move_to(sensor_over_jig, safe_z)
+        self.record.background = self.p.sensor.background()
+        self.p.logger.frame(self.now(), self.record.background)
+        self.p.robot.move_to(sensor_over_jig, 0.0)
+        self._T_w_sp = self.p.robot.pose()[0] @ f.T_ee_sensor.to_se2()
+        self.record.peg = self.p.sensor.capture("peg")
+        self.p.logger.frame(self.now(), self.record.peg)
+        self.p.robot.move_to(sensor_over_jig, safe_z)
+        grip = jig @ f.T_p_ee.to_se2()
+        self.p.robot.move_to(grip, 0.0)
+        if not self.p.robot.grasp():
+            raise CellError("grasp_from_jig: gripper closed on nothing (no peg in the jig?)")
+        self.p.robot.move_to(grip, safe_z)
+        self._log_pose()
+
+    def _approach(self) -> None:
+        f = self.frames
+        over = f.T_w_hole_nominal.to_se2() @ f.T_ee_sensor.to_se2().inverse()
+        self.p.robot.move_to(over, self.recipe.process.approach_height_mm)
+        self._log_pose()
+
+    def _touch(self) -> None:
+        f, proc = self.frames, self.recipe.process
+        n = self.record.retouches
+        offset = SE2()
+        if n:
+            ang = math.radians(90.0 * (n - 1))
+            offset = SE2(proc.retouch_offset_mm * math.cos(ang), proc.retouch_offset_mm * math.sin(ang))
+        sensor_pose = f.T_w_hole_nominal.to_se2() @ offset
+        over = sensor_pose @ f.T_ee_sensor.to_se2().inverse()
+        self.p.robot.move_to(over, proc.approach_height_mm)
+        self.p.robot.move_to(over, 0.0)
+        self._T_w_sh = self.p.robot.pose()[0] @ f.T_ee_sensor.to_se2()
+        self.record.hole = self.p.sensor.capture("hole")
+        self.p.logger.frame(self.now(), self.record.hole)
+        self.p.robot.move_to(over, proc.approach_height_mm)
+        self._log_pose()
+
+    def _estimate(self) -> str:
+        t0 = time.perf_counter()
+        r = self.record
+        est = self.p.estimator.estimate(r.peg, r.hole, r.background)
+        r.estimate_wall_s = time.perf_counter() - t0
+        r.estimate = est
+        self.p.logger.estimate(self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False))
+        proc = self.recipe.process
+        if est.confidence >= proc.min_confidence and not est.ambiguous:
+            return "confident"
+        why = (f"confidence {est.confidence:.2f} below recipe minimum {proc.min_confidence:.2f}"
+               if est.confidence < proc.min_confidence else f"ambiguous (margin {est.margin:.2f})")
+        if r.retouches < proc.retouch_retries:
+            r.retouches += 1
+            self.p.logger.event(self.now(), "warning", f"estimate: {why}; re-touch {r.retouches}")
+            return "retouch"
+        raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
+
+    def _pre_insert(self) -> None:
+        f = self.frames
+        T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
+        T_w_h, T_w_ee = ee_target(self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, f.T_p_ee.to_se2())
+        self.T_w_h_estimate = T_w_h
+        self.p.robot.move_to(T_w_ee, self.recipe.process.approach_height_mm)
+        self.p.robot.move_to(T_w_ee, 0.5)
+        self.p.logger.pose(self.now(), "world", "hole_estimate", T_w_h, 0.0)
+        self._log_pose()
+
+    def _stiffness_insert(self) -> None:
+        result = self.p.robot.stiffness_insert(self.recipe)
+        self.record.insertion = result
+        for w in result.trace:
+            self.p.logger.wrench(w)
+        limit = self.recipe.process.force_limit_n
+        if not result.success:
+            over = f", Fz {result.max_force_n:.1f} N > limit {limit:.0f} N" if result.max_force_n > limit else ""
+            raise CellError(f"stiffness_insert: {result.cause}{over} (depth reached "
+                            f"{result.depth_reached_mm:.2f} mm)")
+        if result.max_force_n > limit:
+            raise CellError(f"stiffness_insert: force limit breached, Fz {result.max_force_n:.1f} N > {limit:.0f} N")
+
+    def _safe(self) -> None:
+        """Stop, retract, release; each step is tried even if an earlier one fails."""
+        for label, action in (("stop", self.p.robot.stop), ("retract", self._retract),
+                              ("release", self.p.robot.release)):
+            try:
+                action()
+            except Exception as exc:  # the safe state must not raise
+                self.p.logger.event(self.now(), "error", f"safe: {label} failed: {exc}")
+
+    def _retract(self) -> None:
+        pose, _ = self.p.robot.pose()
+        self.p.robot.move_to(pose, self.frames.safe_height_mm)
+
+    # ---------------------------------------------------------------------------- run
+    def run(self) -> CycleRecord:
+        """Run the cycle to ``done`` or ``aborted``; never raises for plugin failures."""
+        steps = {
+            "grasp_from_jig": (self._grasp_from_jig, "grasped"),
+            "approach": (self._approach, "arrived"),
+            "touch": (self._touch, "touched"),
+            "estimate": (self._estimate, None),
+            "pre_insert": (self._pre_insert, "positioned"),
+            "stiffness_insert": (self._stiffness_insert, "inserted"),
+        }
+        try:
+            self.start()
+            while self.state in steps:
+                if self._estop():
+                    raise EmergencyStop(f"{self.state}: emergency stop requested")
+                action, trigger = steps[self.state]
+                wall0, sim0 = time.perf_counter(), self.now()
+                result = action()
+                spent = max(time.perf_counter() - wall0, self.now() - sim0)
+                if spent > self.cell.state_timeout_s:
+                    raise CycleTimeout(f"{self.state}: took {spent:.1f} s > timeout "
+                                       f"{self.cell.state_timeout_s:.1f} s")
+                self.trigger(trigger or result)
+        except Exception as exc:  # every failure ends in the safe state, cause logged
+            self._enter_safe(exc)
+            return self.record
+        self.record.outcome = "success"
+        self.record.cause = "inserted"
+        self.p.logger.outcome(self.now(), {"outcome": "success", "cause": "inserted",
+                                           "final_state": self.state})
+        return self.record
+
+    def _enter_safe(self, exc: Exception) -> None:
+        r = self.record
+        r.failed_state = self.state
+        cause = str(exc) if isinstance(exc, CellError) else f"{self.state}: {type(exc).__name__}: {exc}"
+        if not cause.startswith(self.state):
+            cause = f"{self.state}: {cause}"
+        r.cause = cause
+        self.p.logger.event(self.now(), "error", cause)
+        if self.state in ("idle", *WORK_STATES):
+            self.fault()
+        self._safe()
+        self.secured()
+        r.outcome = "failed"
+        self.p.logger.outcome(self.now(), {"outcome": "failed", "cause": cause,
+                                           "final_state": self.state, "failed_state": r.failed_state})

@@ -1,0 +1,187 @@
+"""MCAP run log (``mcap``): one file per cycle, readable in the Foxglove app.
+
+Written with the ``mcap`` package, zstd-compressed chunks. Every message is closed into its
+own chunk as it is written (``chunk_size=1``), and at every state transition the file is
+flushed and fsynced, so a process killed mid-cycle leaves every completed state on disk.
+Files are written as ``<run_id>.mcap.part`` and renamed when finished; an interrupted cycle
+keeps its ``.part`` file (readable record by record). Other files are never touched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from cell.contracts import Estimate, PluginContext, RunLogger, TactileFrame, Wrench
+from cell.errors import LogError
+from cell.geometry import SE2
+from plugins.logger.schemas import TOPICS
+
+PROTO_CLASSES = {
+    "foxglove.RawImage": RawImage,
+    "foxglove.PointCloud": PointCloud,
+    "foxglove.FrameTransform": FrameTransform,
+    "foxglove.Log": Log,
+}
+LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def _plain(value: Any) -> Any:
+    """JSON fallback for numpy scalars."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _ns(stamp_s: float) -> int:
+    return max(0, int(round(stamp_s * 1e9)))
+
+
+def _stamp(msg_stamp, stamp_s: float) -> None:
+    ns = _ns(stamp_s)
+    msg_stamp.seconds, msg_stamp.nanos = divmod(ns, 1_000_000_000)
+
+
+class McapRunLogger(RunLogger):
+    """Writes ``<log_dir>/<run_id>.mcap``; ``log_dir`` is set by the runner."""
+
+    def __init__(self, params: dict[str, Any], context: PluginContext | None = None):
+        unknown = set(params) - {"log_dir", "start_ns"}
+        if unknown:
+            raise LogError(f"mcap logger: unknown params {sorted(unknown)}")
+        self.log_dir = Path(params.get("log_dir", "logs"))
+        self.start_ns = int(params.get("start_ns", 0))
+        self._writer: Writer | None = None
+        self._file: BinaryIO | None = None
+        self._channels: dict[str, int] = {}
+        self._path: Path | None = None
+        self._final: Path | None = None
+        self._seq = 0
+
+    # ----------------------------------------------------------------- lifecycle
+    def open_cycle(self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]) -> str:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._final = self.log_dir / f"{run_id}.mcap"
+        self._path = self.log_dir / f"{run_id}.mcap.part"
+        if self._final.exists() or self._path.exists():
+            raise LogError(f"{self._final}: a log with this run id exists; refusing to overwrite")
+        try:
+            self._file = open(self._path, "xb")  # noqa: SIM115 - closed in close_cycle
+        except OSError as exc:
+            raise LogError(f"{self._path}: cannot create log ({exc.strerror})") from exc
+        w = Writer(self._file, chunk_size=1, compression=CompressionType.ZSTD)
+        w.start(profile="", library="touch2insert")
+        schema_ids: dict[str, int] = {}
+        for topic, schema in TOPICS.items():
+            if isinstance(schema, dict):
+                sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+                self._channels[topic] = w.register_channel(topic, "json", sid)
+            else:
+                if schema not in schema_ids:
+                    fds = build_file_descriptor_set(PROTO_CLASSES[schema])
+                    schema_ids[schema] = w.register_schema(schema, "protobuf", fds.SerializeToString())
+                self._channels[topic] = w.register_channel(topic, "protobuf", schema_ids[schema])
+        w.add_metadata("run", {k: str(v) for k, v in metadata.items()})
+        for name, data in attachments.items():
+            w.add_attachment(self.start_ns, self.start_ns, name, "application/yaml", data)
+        self._writer = w
+        self._sync()
+        return str(self._final)
+
+    def _sync(self) -> None:
+        if self._file is not None:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+
+    def _write(self, topic: str, stamp_s: float, payload: bytes) -> None:
+        if self._writer is None:
+            raise LogError("log is not open; call open_cycle first")
+        t = self.start_ns + _ns(stamp_s)
+        self._writer.add_message(self._channels[topic], t, payload, t, sequence=self._seq)
+        self._seq += 1
+
+    def _json(self, topic: str, stamp_s: float, obj: dict[str, Any]) -> None:
+        self._write(topic, stamp_s, json.dumps(obj, default=_plain).encode())
+
+    # ------------------------------------------------------------------ records
+    def state(self, stamp_s, source, dest, trigger) -> None:
+        self._json("/cell/state", stamp_s, {"stamp_s": stamp_s, "source": source, "dest": dest,
+                                            "trigger": trigger})
+        self.event(stamp_s, "info", f"{source} -> {dest} ({trigger})")
+        self._sync()
+
+    def event(self, stamp_s, level, message) -> None:
+        msg = Log(level=LOG_LEVELS.get(level, 2), message=message, name="cell")
+        _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
+        self._write("/cell/log", stamp_s, msg.SerializeToString())
+
+    def frame(self, stamp_s, frame: TactileFrame) -> None:
+        topic = {"peg": "/tactile/peg", "hole": "/tactile/hole"}.get(frame.kind or "", "/tactile/background")
+        h, w = frame.image.shape[:2]
+        msg = RawImage(frame_id=f"sensor_{frame.kind or 'background'}", width=w, height=h,
+                       encoding="rgb8", step=3 * w, data=np.ascontiguousarray(frame.image).tobytes())
+        _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
+        self._write(topic, stamp_s, msg.SerializeToString())
+
+    def _cloud(self, topic: str, stamp_s: float, points: np.ndarray, frame_id: str) -> None:
+        pts = np.asarray(points, np.float32).reshape(-1, 2)
+        xyz = np.column_stack([pts, np.zeros(len(pts), np.float32)]) / 1000.0  # Foxglove: metres
+        msg = PointCloud(frame_id=frame_id, point_stride=12, data=xyz.astype("<f4").tobytes())
+        for i, name in enumerate("xyz"):
+            msg.fields.add(name=name, offset=4 * i, type=PackedElementField.FLOAT32)
+        _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
+        self._write(topic, stamp_s, msg.SerializeToString())
+
+    def estimate(self, stamp_s, estimate: Estimate, oracle: bool = False) -> None:
+        self._json("/cell/estimate", stamp_s, {
+            "T_sp_sh": estimate.T_sp_sh.as_dict(), "confidence": estimate.confidence,
+            "inlier_ratio": estimate.inlier_ratio, "margin": estimate.margin,
+            "ambiguous": estimate.ambiguous, "method": estimate.method,
+            "elapsed_s": estimate.elapsed_s, "oracle": oracle,
+        })
+        moved = estimate.T_sp_sh.apply(estimate.peg_points_mm) if len(estimate.peg_points_mm) else estimate.peg_points_mm
+        self._cloud("/estimate/peg_points", stamp_s, moved, "sensor_hole")
+        self._cloud("/estimate/hole_points", stamp_s, estimate.hole_points_mm, "sensor_hole")
+
+    def pose(self, stamp_s, parent, child, pose: SE2, z_mm: float) -> None:
+        msg = FrameTransform(parent_frame_id=parent, child_frame_id=child)
+        _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
+        msg.translation.x, msg.translation.y, msg.translation.z = (
+            pose.x_mm / 1000.0, pose.y_mm / 1000.0, z_mm / 1000.0)
+        half = np.radians(pose.theta_deg) / 2
+        msg.rotation.z, msg.rotation.w = float(np.sin(half)), float(np.cos(half))
+        self._write("/tf", stamp_s, msg.SerializeToString())
+
+    def wrench(self, wrench: Wrench) -> None:
+        self._json("/robot/wrench", wrench.stamp_s, {
+            "stamp_s": wrench.stamp_s, "fx": wrench.fx, "fy": wrench.fy, "fz": wrench.fz,
+            "tx": wrench.tx, "ty": wrench.ty, "tz": wrench.tz})
+
+    def outcome(self, stamp_s, outcome: dict[str, Any]) -> None:
+        self._json("/cell/outcome", stamp_s, outcome)
+        self._sync()
+
+    def close_cycle(self) -> None:
+        if self._writer is None:
+            return
+        try:
+            self._writer.finish()
+            self._sync()
+        finally:
+            if self._file is not None:
+                self._file.close()
+            self._writer, self._file = None, None
+        os.replace(self._path, self._final)
+
+

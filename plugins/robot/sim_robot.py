@@ -1,0 +1,128 @@
+"""Simulated robot (``sim``): a kinematic 6-DoF stand-in with gripper and wrist F/T sensor.
+
+Poses are planar (x, y in mm, θ in degrees) plus height z (mm) at the plugin boundary, as the
+cell uses them. Every move lands within the configured repeatability (RV-4FRL: ±0.02 mm,
+uniform). The gripper grasps the peg when the end effector is over the jig, detects the
+object, and reports a lost grasp. Stiffness insertion runs the quasi-static contact model of
+:mod:`plugins.robot.contact_model` and streams its wrench trace. Time is simulated.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from cell.contracts import InsertionResult, PluginContext, Robot, Wrench
+from cell.errors import DeviceError, GraspLostError
+from cell.geometry import SE2
+from plugins.robot.contact_model import ContactParams, simulate_insertion
+
+PARAMS = {"repeatability_mm", "friction_coefficient", "wrench_rate_hz", "speed_mm_s",
+          "tilt_stiffness_nmm_per_rad", "compliance_center_mm", "grasp_tolerance_mm"}
+
+
+class SimRobot(Robot):
+    """Kinematic arm with repeatability noise, a gripper and a wrench sensor."""
+
+    def __init__(self, params: dict[str, Any], context: PluginContext):
+        unknown = set(params) - PARAMS
+        if unknown:
+            raise DeviceError(f"sim robot: unknown params {sorted(unknown)}; known {sorted(PARAMS)}")
+        if context.world is None:
+            raise DeviceError("sim robot needs a simulated world (a cell config with simulation:)")
+        self.context = context
+        self.recipe = context.recipe
+        self.repeatability_mm = float(params.get("repeatability_mm", 0.02))
+        self.rate_hz = float(params.get("wrench_rate_hz", 250.0))
+        self.speed_mm_s = float(params.get("speed_mm_s", 250.0))
+        self.grasp_tolerance_mm = float(params.get("grasp_tolerance_mm", 1.0))
+        self.contact = ContactParams(
+            friction=float(params.get("friction_coefficient", 0.3)),
+            tilt_stiffness_nmm_per_rad=float(params.get("tilt_stiffness_nmm_per_rad", 5000.0)),
+            compliance_center_mm=float(params.get("compliance_center_mm", 15.0)),
+        )
+        self.rng = np.random.default_rng([context.seed, 2])
+        self._holding = False
+        self._wrench = Wrench(0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def world(self):
+        """The simulated world of the current cycle."""
+        return self.context.world
+
+    def _check_fault(self) -> None:
+        fault = self.world.faults.get("robot")
+        if fault:
+            raise DeviceError(f"sim robot: {fault}")
+
+    def health(self) -> dict[str, Any]:
+        return {"ok": "robot" not in self.world.faults, "device": "simulated 6-DoF arm",
+                "repeatability_mm": self.repeatability_mm}
+
+    def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
+        self._check_fault()
+        start = self.world.T_w_ee
+        dist = math.hypot(T_w_ee.x_mm - start.x_mm, T_w_ee.y_mm - start.y_mm)
+        dist += abs(z_mm - self.world.z_ee_mm)
+        self.world.advance(0.2 + dist / self.speed_mm_s)
+        r = self.repeatability_mm
+        noise = self.rng.uniform(-r, r, size=2)
+        reached = SE2(T_w_ee.x_mm + noise[0], T_w_ee.y_mm + noise[1], T_w_ee.theta_deg)
+        self.world.T_w_ee, self.world.z_ee_mm = reached, z_mm
+        if self._holding and "grasp" in self.world.faults:
+            self._holding = False
+            raise GraspLostError(f"sim gripper: object lost during move ({self.world.faults['grasp']})")
+        return reached
+
+    def pose(self) -> tuple[SE2, float]:
+        return self.world.T_w_ee, self.world.z_ee_mm
+
+    def grasp(self) -> bool:
+        self._check_fault()
+        self.world.advance(0.5)
+        T_ee_jig = self.world.T_w_ee.inverse() @ self.world.T_w_jig
+        near = math.hypot(T_ee_jig.x_mm, T_ee_jig.y_mm) <= self.grasp_tolerance_mm
+        if near and self.world.peg_in_jig and self.world.z_ee_mm <= 1.0:
+            self.world.peg_in_jig = False
+            self.world.peg_in_gripper = T_ee_jig
+            self._holding = True
+        return self._holding
+
+    def release(self) -> None:
+        self.world.advance(0.3)
+        self._holding = False
+
+    def holding(self) -> bool:
+        return self._holding
+
+    def wrench(self) -> Wrench:
+        return Wrench(self.world.clock_s, self._wrench.fx, self._wrench.fy, self._wrench.fz)
+
+    def stop(self) -> None:
+        self._wrench = Wrench(self.world.clock_s, 0.0, 0.0, 0.0)
+
+    def stiffness_insert(self, recipe) -> InsertionResult:
+        """Lower the held peg from the pre-insert pose; truth decides the contact."""
+        self._check_fault()
+        if not self._holding or self.world.peg_in_gripper is None:
+            raise GraspLostError("sim gripper: no peg in the gripper at insertion")
+        T_w_p = self.world.T_w_ee @ self.world.peg_in_gripper
+        T_h_p = self.world.T_w_hole.inverse() @ T_w_p
+        outcome = simulate_insertion(recipe, T_h_p, self.contact)
+        trace = []
+        dt = 1.0 / self.rate_hz
+        speed = 5.0  # mm/s during insertion
+        t = self.world.clock_s
+        prev_depth = 0.0
+        for depth, fz, flat in outcome.profile:
+            t += max(dt, (depth - prev_depth) / speed)
+            prev_depth = depth
+            direction = math.atan2(-T_h_p.y_mm, -T_h_p.x_mm)
+            trace.append(Wrench(t, flat * math.cos(direction), flat * math.sin(direction), fz))
+        self.world.clock_s = t
+        if trace:
+            self._wrench = trace[-1]
+        return InsertionResult(outcome.success, outcome.cause, outcome.depth_reached_mm,
+                               outcome.max_force_n, trace, outcome.detail)
