@@ -16,8 +16,11 @@ from cell import registry
 from cell.errors import CellError, RecipeError
 from cell.recipe import json_schemas, load_any
 
-app = typer.Typer(help="touch2insert cell controller: insert connectors by touch.",
-                  no_args_is_help=True, add_completion=False)
+app = typer.Typer(
+    help="touch2insert cell controller: insert connectors by touch.",
+    no_args_is_help=True,
+    add_completion=False,
+)
 recipes_app = typer.Typer(help="Check connector recipes and cell configs.", no_args_is_help=True)
 plugins_app = typer.Typer(help="Inspect installed plugins.", no_args_is_help=True)
 app.add_typer(recipes_app, name="recipes")
@@ -33,7 +36,9 @@ def _fail(message: str, code: int = 2) -> None:
 
 @app.command()
 def run(
-    recipe: str = typer.Argument(..., help="connector recipe file, or a name in recipes/connectors"),
+    recipe: str = typer.Argument(
+        ..., help="connector recipe file, or a name in recipes/connectors"
+    ),
     cell: Path = typer.Option(Path("recipes/cells/sim.yaml"), help="cell config (plugins, frames)"),
     cycles: int = typer.Option(1, min=1, help="number of insertion attempts"),
     seed: int = typer.Option(0, help="seed of the simulated world and sensor noise"),
@@ -54,18 +59,34 @@ def run(
 
     signal.signal(signal.SIGINT, on_sigint)
     try:
-        runner = Runner(resolve_recipe(recipe), cell, seed, estimator, log_dir,
-                        estop_requested=lambda: stop["requested"])
+        runner = Runner(
+            resolve_recipe(recipe),
+            cell,
+            seed,
+            estimator,
+            log_dir,
+            estop_requested=lambda: stop["requested"],
+        )
     except CellError as exc:
         _fail(str(exc))
     results = []
-    label = runner.cell.estimator.plugin + (" (ORACLE: simulator ground truth)" if
-                                            getattr(runner.estimator, "is_oracle", False) else "")
+    label = runner.cell.estimator.plugin + (
+        " (ORACLE: simulator ground truth)" if getattr(runner.estimator, "is_oracle", False) else ""
+    )
     if not json_lines:
-        out.print(f"[bold]{runner.recipe.name}[/] on cell [bold]{runner.cell.name}[/], "
-                  f"estimator {label}, seed {seed}, {cycles} cycle(s)")
-    progress = Progress(TextColumn("cycles"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        console=err, transient=True, disable=json_lines or cycles == 1)
+        out.print(
+            f"[bold]{runner.recipe.name}[/] on cell [bold]{runner.cell.name}[/], "
+            f"estimator {label}, seed {seed}, {cycles} cycle(s)"
+        )
+    progress = Progress(
+        TextColumn("cycles"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+        disable=json_lines or cycles == 1,
+    )
     with progress:
         task = progress.add_task("cycles", total=cycles)
         for res in runner.run(cycles):
@@ -79,7 +100,8 @@ def run(
                 progress.console.print(
                     f"cycle {res.cycle:3d}  [{colour}]{res.outcome:7s}[/]  {err_txt:24s} "
                     f"cycle {res.cycle_s:5.2f} s  {res.cause if res.outcome != 'success' else ''}",
-                    highlight=False)
+                    highlight=False,
+                )
             progress.advance(task)
             if stop["requested"]:
                 break
@@ -89,8 +111,13 @@ def run(
         t = Table(title="summary", show_header=False)
         t.add_row("success", f"{s['success']}/{s['cycles']} ({100 * s['success_rate']:.1f} %)")
         if s["mean_trans_mm"] is not None:
-            t.add_row("translation error", f"mean {s['mean_trans_mm']:.3f} mm, worst {s['max_trans_mm']:.3f} mm")
-            t.add_row("rotation error", f"mean {s['mean_rot_deg']:.2f}°, worst {s['max_rot_deg']:.2f}°")
+            t.add_row(
+                "translation error",
+                f"mean {s['mean_trans_mm']:.3f} mm, worst {s['max_trans_mm']:.3f} mm",
+            )
+            t.add_row(
+                "rotation error", f"mean {s['mean_rot_deg']:.2f}°, worst {s['max_rot_deg']:.2f}°"
+            )
         if s["median_estimate_s"] is not None:
             t.add_row("median estimate time", f"{s['median_estimate_s']:.3f} s")
         t.add_row("median cycle time", f"{s['median_cycle_s']:.2f} s (wall)")
@@ -102,7 +129,9 @@ def run(
 
 
 @recipes_app.command("validate")
-def recipes_validate(paths: list[Path] = typer.Argument(..., help="recipe or cell YAML files")) -> None:
+def recipes_validate(
+    paths: list[Path] = typer.Argument(..., help="recipe or cell YAML files"),
+) -> None:
     """Validate files; prints OK or every error with file, field path and expectation."""
     bad = 0
     for p in paths:
@@ -167,15 +196,28 @@ def calibrate(
 
     if model != "mlp":
         _fail(f"calibration of {model!r} is not implemented yet (only 'mlp')")
-    with Progress(TextColumn("rendering presses"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err) as progress:
+    with Progress(
+        TextColumn("rendering presses"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+    ) as progress:
         task = progress.add_task("render", total=frames)
-        data, background = calibration.sphere_presses(frames, seed,
-                                                      progress=lambda i: progress.update(task, completed=i))
-    det = [np.hypot(f.detected_center_px[0] - f.true_center_px[0],
-                    f.detected_center_px[1] - f.true_center_px[1]) for f in data]
-    out.print(f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
-              f"(labels use the annotation)")
+        data, background = calibration.sphere_presses(
+            frames, seed, progress=lambda i: progress.update(task, completed=i)
+        )
+    det = [
+        np.hypot(
+            f.detected_center_px[0] - f.true_center_px[0],
+            f.detected_center_px[1] - f.true_center_px[1],
+        )
+        for f in data
+    ]
+    out.print(
+        f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
+        f"(labels use the annotation)"
+    )
     trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
     path = output or WEIGHTS_DIR / f"{model}.npz"
     trained.save(path)

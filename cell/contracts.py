@@ -195,7 +195,9 @@ class RunLogger(Plugin):
     """Writes one log per cycle."""
 
     @abc.abstractmethod
-    def open_cycle(self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]) -> str:
+    def open_cycle(
+        self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]
+    ) -> str:
         """Start a cycle's log; returns its path or URI."""
 
     @abc.abstractmethod

@@ -81,9 +81,7 @@ def pose_error(estimate: SE2, truth: SE2, symmetry_deg: int | str) -> tuple[floa
     return trans, abs(wrap_deg(estimate.theta_deg - truth.theta_deg, period))
 
 
-def ee_target(
-    T_w_sh: SE2, T_sp_sh_estimate: SE2, T_sp_p: SE2, T_p_ee: SE2
-) -> tuple[SE2, SE2]:
+def ee_target(T_w_sh: SE2, T_sp_sh_estimate: SE2, T_sp_p: SE2, T_p_ee: SE2) -> tuple[SE2, SE2]:
     """The paper's Eq. 1, written for a sensor that touches peg and hole separately.
 
     Parameters
@@ -158,8 +156,8 @@ def signed_distance(
     if band_mm is not None:
         minx, miny, maxx, maxy = shape.bounds
         x, y = points_mm[:, 0], points_mm[:, 1]
-        near = (x > minx - band_mm) & (x < maxx + band_mm) & (y > miny - band_mm)
-        near &= y < maxy + band_mm
+        near = (x >= minx - band_mm) & (x <= maxx + band_mm) & (y >= miny - band_mm)
+        near &= y <= maxy + band_mm
         out[~near] = band_mm + 1.0
     p = points_mm[near]
     dist = shapely.distance(shape.boundary, shapely.points(p[:, 0], p[:, 1]))

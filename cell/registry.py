@@ -41,8 +41,11 @@ def available(role: str | None = None) -> list[PluginInfo]:
     for r in [role] if role else ROLES:
         for ep in _group(r):
             dist = ep.dist
-            out.append(PluginInfo(r, ep.name, ep.value, dist.name if dist else "?",
-                                  dist.version if dist else "?"))
+            out.append(
+                PluginInfo(
+                    r, ep.name, ep.value, dist.name if dist else "?", dist.version if dist else "?"
+                )
+            )
     return sorted(out, key=lambda p: (p.role, p.name))
 
 
@@ -57,7 +60,9 @@ def load(role: str, name: str) -> type:
     try:
         cls = matches[0].load()
     except Exception as exc:  # an import error inside a plugin must name the plugin
-        raise PluginError(f"{role} plugin {name!r} ({matches[0].value}) failed to import: {exc}") from exc
+        raise PluginError(
+            f"{role} plugin {name!r} ({matches[0].value}) failed to import: {exc}"
+        ) from exc
     return cls
 
 

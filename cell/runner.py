@@ -21,7 +21,7 @@ import numpy as np
 from cell import __version__, registry
 from cell.contracts import PluginContext
 from cell.errors import PluginError
-from cell.geometry import SE2, pose_error
+from cell.geometry import pose_error
 from cell.recipe import CellConfig, ConnectorRecipe, load_cell, load_recipe
 from cell.sequence import Cycle, Plugins
 from cell.world import SimWorld
@@ -48,11 +48,20 @@ class CycleResult:
 
     def as_json(self) -> dict[str, Any]:
         return {
-            "cycle": self.cycle, "outcome": self.outcome, "cause": self.cause,
-            "failed_state": self.failed_state, "estimate": self.estimate, "truth": self.truth,
-            "error": self.error, "cycle_s": round(self.cycle_s, 4), "sim_s": self.sim_s,
-            "estimate_s": self.estimate_s, "retouches": self.retouches, "log": self.log,
-            "estimator": self.estimator, "oracle": self.oracle,
+            "cycle": self.cycle,
+            "outcome": self.outcome,
+            "cause": self.cause,
+            "failed_state": self.failed_state,
+            "estimate": self.estimate,
+            "truth": self.truth,
+            "error": self.error,
+            "cycle_s": round(self.cycle_s, 4),
+            "sim_s": self.sim_s,
+            "estimate_s": self.estimate_s,
+            "retouches": self.retouches,
+            "log": self.log,
+            "estimator": self.estimator,
+            "oracle": self.oracle,
         }
 
 
@@ -70,27 +79,50 @@ def _instantiate(role: str, choice, context: PluginContext, extra: dict | None =
     return obj
 
 
+def _plugin_label(role: str, name: str) -> str:
+    return f"{name} ({registry.version_of(role, name)})"
+
+
 class Runner:
     """Runs cycles of one recipe on one cell."""
 
-    def __init__(self, recipe_path: str | Path, cell_path: str | Path, seed: int = 0,
-                 estimator: str | None = None, log_dir: str | Path = "logs",
-                 estop_requested: Callable[[], bool] = lambda: False):
+    def __init__(
+        self,
+        recipe_path: str | Path,
+        cell_path: str | Path,
+        seed: int = 0,
+        estimator: str | None = None,
+        log_dir: str | Path = "logs",
+        estop_requested: Callable[[], bool] = lambda: False,
+    ):
         self.recipe_path, self.cell_path = Path(recipe_path), Path(cell_path)
         self.recipe: ConnectorRecipe = load_recipe(self.recipe_path)
         self.cell: CellConfig = load_cell(self.cell_path)
         if estimator:
-            self.cell = self.cell.model_copy(update={"estimator": self.cell.estimator.model_copy(
-                update={"plugin": estimator, "params": {} if estimator != self.cell.estimator.plugin
-                        else self.cell.estimator.params})})
+            self.cell = self.cell.model_copy(
+                update={
+                    "estimator": self.cell.estimator.model_copy(
+                        update={
+                            "plugin": estimator,
+                            "params": {}
+                            if estimator != self.cell.estimator.plugin
+                            else self.cell.estimator.params,
+                        }
+                    )
+                }
+            )
         self.seed = seed
         self.log_dir = Path(log_dir)
         self.estop_requested = estop_requested
         self.world: SimWorld | None = None
         f = self.cell.frames
         if self.cell.simulation is not None:
-            self.world = SimWorld(f.T_w_hole_nominal.to_se2(), f.T_w_jig.to_se2(),
-                                  f.T_ee_sensor.to_se2(), np.random.default_rng(seed))
+            self.world = SimWorld(
+                f.T_w_hole_nominal.to_se2(),
+                f.T_w_jig.to_se2(),
+                f.T_ee_sensor.to_se2(),
+                np.random.default_rng(seed),
+            )
         self.context = PluginContext(self.recipe, seed, self.world)
         self.sensor = _instantiate("sensor", self.cell.sensor, self.context)
         self.robot = _instantiate("robot", self.cell.robot, self.context)
@@ -101,11 +133,18 @@ class Runner:
     def metadata(self, cycle: int, run_id: str) -> dict[str, str]:
         c = self.cell
         return {
-            "run_id": run_id, "cycle": str(cycle), "software": f"touch2insert {__version__}",
-            "recipe": self.recipe.name, "recipe_hash": self.recipe.content_hash(),
-            "cell": c.name, "cell_hash": c.content_hash(), "seed": str(self.seed),
-            **{f"plugin.{role}": f"{getattr(c, role).plugin} ({registry.version_of(role, getattr(c, role).plugin)})"
-               for role in ("sensor", "robot", "estimator", "logger")},
+            "run_id": run_id,
+            "cycle": str(cycle),
+            "software": f"touch2insert {__version__}",
+            "recipe": self.recipe.name,
+            "recipe_hash": self.recipe.content_hash(),
+            "cell": c.name,
+            "cell_hash": c.content_hash(),
+            "seed": str(self.seed),
+            **{
+                f"plugin.{role}": _plugin_label(role, getattr(c, role).plugin)
+                for role in ("sensor", "robot", "estimator", "logger")
+            },
             "oracle_estimator": str(bool(getattr(self.estimator, "is_oracle", False))).lower(),
         }
 
@@ -115,8 +154,12 @@ class Runner:
         sim = self.cell.simulation
         rng = np.random.default_rng([self.seed, cycle])
         w = self.world
-        w.T_w_hole = SimWorld.perturbed_hole(self.cell.frames.T_w_hole_nominal.to_se2(), rng,
-                                             sim.hole_offset_mm, sim.hole_rotation_deg)
+        w.T_w_hole = SimWorld.perturbed_hole(
+            self.cell.frames.T_w_hole_nominal.to_se2(),
+            rng,
+            sim.hole_offset_mm,
+            sim.hole_rotation_deg,
+        )
         w.rng, w.peg_in_jig, w.peg_in_gripper, w.clock_s = rng, True, None, 0.0
         w.T_w_ee, w.z_ee_mm = self.cell.frames.T_w_jig.to_se2(), self.cell.frames.safe_height_mm
 
@@ -125,35 +168,65 @@ class Runner:
         self._new_world_cycle(cycle)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
         run_id = f"{self.recipe.name}-{stamp}-s{self.seed}-c{cycle:03d}-{uuid.uuid4().hex[:6]}"
-        logger = _instantiate("logger", self.cell.logger, self.context,
-                              {"log_dir": str(self.log_dir), "start_ns": time.time_ns()})
-        attachments = {"recipe.yaml": self.recipe_path.read_bytes(),
-                       "cell.yaml": self.cell_path.read_bytes()}
+        logger = _instantiate(
+            "logger",
+            self.cell.logger,
+            self.context,
+            {"log_dir": str(self.log_dir), "start_ns": time.time_ns()},
+        )
+        attachments = {
+            "recipe.yaml": self.recipe_path.read_bytes(),
+            "cell.yaml": self.cell_path.read_bytes(),
+        }
         t0 = time.perf_counter()
         path = logger.open_cycle(run_id, self.metadata(cycle, run_id), attachments)
         try:
-            record = Cycle(self.recipe, self.cell, Plugins(self.sensor, self.robot, self.estimator,
-                                                           logger), self.world,
-                           self.estop_requested).run()
+            record = Cycle(
+                self.recipe,
+                self.cell,
+                Plugins(self.sensor, self.robot, self.estimator, logger),
+                self.world,
+                self.estop_requested,
+            ).run()
         finally:
             logger.close_cycle()
         elapsed = time.perf_counter() - t0
         est = record.estimate
         truth = error = None
-        if record.peg is not None and record.hole is not None and record.peg.truth and record.hole.truth:
+        if (
+            record.peg is not None
+            and record.hole is not None
+            and record.peg.truth
+            and record.hole.truth
+        ):
             T_true = record.hole.truth.T_s_part @ record.peg.truth.T_s_part.inverse()
             truth = T_true.as_dict()
             if est is not None:
                 et, er = pose_error(est.T_sp_sh, T_true, self.recipe.symmetry_deg)
                 error = {"trans_mm": et, "rot_deg": er}
         return CycleResult(
-            cycle, record.outcome, record.cause, record.failed_state,
-            None if est is None else {"x_mm": est.T_sp_sh.x_mm, "y_mm": est.T_sp_sh.y_mm,
-                                      "theta_deg": est.T_sp_sh.theta_deg,
-                                      "confidence": est.confidence, "ambiguous": est.ambiguous},
-            truth, error, elapsed, None if self.world is None else self.world.clock_s,
-            record.estimate_wall_s if est is not None else None, record.retouches, path,
-            self.cell.estimator.plugin, bool(getattr(self.estimator, "is_oracle", False)),
+            cycle,
+            record.outcome,
+            record.cause,
+            record.failed_state,
+            None
+            if est is None
+            else {
+                "x_mm": est.T_sp_sh.x_mm,
+                "y_mm": est.T_sp_sh.y_mm,
+                "theta_deg": est.T_sp_sh.theta_deg,
+                "confidence": est.confidence,
+                "ambiguous": est.ambiguous,
+            },
+            truth,
+            error,
+            elapsed,
+            None if self.world is None else self.world.clock_s,
+            record.estimate_wall_s if est is not None else None,
+            record.retouches,
+            path,
+            self.cell.estimator.plugin,
+            bool(getattr(self.estimator, "is_oracle", False)),
         )
 
     def run(self, cycles: int) -> Iterator[CycleResult]:
@@ -197,7 +270,9 @@ def summarize(results: list[CycleResult]) -> dict[str, Any]:
         if r.outcome != "success":
             causes[cause_category(r.cause)] = causes.get(cause_category(r.cause), 0) + 1
     return {
-        "cycles": n, "success": ok, "success_rate": ok / n if n else 0.0,
+        "cycles": n,
+        "success": ok,
+        "success_rate": ok / n if n else 0.0,
         "mean_trans_mm": float(np.mean([e["trans_mm"] for e in errs])) if errs else None,
         "max_trans_mm": float(np.max([e["trans_mm"] for e in errs])) if errs else None,
         "mean_rot_deg": float(np.mean([e["rot_deg"] for e in errs])) if errs else None,

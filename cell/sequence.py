@@ -81,16 +81,28 @@ class CycleRecord:
 class Cycle:
     """One insertion attempt driven by the state machine; the model of ``transitions``."""
 
-    def __init__(self, recipe: ConnectorRecipe, cell: CellConfig, plugins: Plugins,
-                 world: Any = None, estop_requested=lambda: False):
+    def __init__(
+        self,
+        recipe: ConnectorRecipe,
+        cell: CellConfig,
+        plugins: Plugins,
+        world: Any = None,
+        estop_requested=lambda: False,
+    ):
         self.recipe, self.cell, self.p, self.world = recipe, cell, plugins, world
         self.frames = cell.frames
         self.record = CycleRecord()
         self._estop = estop_requested
         self._t0 = time.perf_counter()
-        self.machine = Machine(model=self, states=STATES, transitions=TRANSITIONS,
-                               initial="idle", auto_transitions=False,
-                               after_state_change="_log_transition", send_event=True)
+        self.machine = Machine(
+            model=self,
+            states=STATES,
+            transitions=TRANSITIONS,
+            initial="idle",
+            auto_transitions=False,
+            after_state_change="_log_transition",
+            send_event=True,
+        )
 
     # ------------------------------------------------------------------ clock & logging
     def now(self) -> float:
@@ -138,7 +150,9 @@ class Cycle:
         offset = SE2()
         if n:
             ang = math.radians(90.0 * (n - 1))
-            offset = SE2(proc.retouch_offset_mm * math.cos(ang), proc.retouch_offset_mm * math.sin(ang))
+            offset = SE2(
+                proc.retouch_offset_mm * math.cos(ang), proc.retouch_offset_mm * math.sin(ang)
+            )
         sensor_pose = f.T_w_hole_nominal.to_se2() @ offset
         over = sensor_pose @ f.T_ee_sensor.to_se2().inverse()
         self.p.robot.move_to(over, proc.approach_height_mm)
@@ -155,12 +169,17 @@ class Cycle:
         est = self.p.estimator.estimate(r.peg, r.hole, r.background)
         r.estimate_wall_s = time.perf_counter() - t0
         r.estimate = est
-        self.p.logger.estimate(self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False))
+        self.p.logger.estimate(
+            self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False)
+        )
         proc = self.recipe.process
         if est.confidence >= proc.min_confidence and not est.ambiguous:
             return "confident"
-        why = (f"confidence {est.confidence:.2f} below recipe minimum {proc.min_confidence:.2f}"
-               if est.confidence < proc.min_confidence else f"ambiguous (margin {est.margin:.2f})")
+        why = (
+            f"confidence {est.confidence:.2f} below recipe minimum {proc.min_confidence:.2f}"
+            if est.confidence < proc.min_confidence
+            else f"ambiguous (margin {est.margin:.2f})"
+        )
         if r.retouches < proc.retouch_retries:
             r.retouches += 1
             self.p.logger.event(self.now(), "warning", f"estimate: {why}; re-touch {r.retouches}")
@@ -170,7 +189,9 @@ class Cycle:
     def _pre_insert(self) -> None:
         f = self.frames
         T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
-        T_w_h, T_w_ee = ee_target(self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, f.T_p_ee.to_se2())
+        T_w_h, T_w_ee = ee_target(
+            self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, f.T_p_ee.to_se2()
+        )
         self.T_w_h_estimate = T_w_h
         self.p.robot.move_to(T_w_ee, self.recipe.process.approach_height_mm)
         self.p.robot.move_to(T_w_ee, 0.5)
@@ -184,16 +205,28 @@ class Cycle:
             self.p.logger.wrench(w)
         limit = self.recipe.process.force_limit_n
         if not result.success:
-            over = f", Fz {result.max_force_n:.1f} N > limit {limit:.0f} N" if result.max_force_n > limit else ""
-            raise CellError(f"stiffness_insert: {result.cause}{over} (depth reached "
-                            f"{result.depth_reached_mm:.2f} mm)")
+            over = (
+                f", Fz {result.max_force_n:.1f} N > limit {limit:.0f} N"
+                if result.max_force_n > limit
+                else ""
+            )
+            raise CellError(
+                f"stiffness_insert: {result.cause}{over} (depth reached "
+                f"{result.depth_reached_mm:.2f} mm)"
+            )
         if result.max_force_n > limit:
-            raise CellError(f"stiffness_insert: force limit breached, Fz {result.max_force_n:.1f} N > {limit:.0f} N")
+            raise CellError(
+                f"stiffness_insert: force limit breached, Fz {result.max_force_n:.1f} N > "
+                f"{limit:.0f} N"
+            )
 
     def _safe(self) -> None:
         """Stop, retract, release; each step is tried even if an earlier one fails."""
-        for label, action in (("stop", self.p.robot.stop), ("retract", self._retract),
-                              ("release", self.p.robot.release)):
+        for label, action in (
+            ("stop", self.p.robot.stop),
+            ("retract", self._retract),
+            ("release", self.p.robot.release),
+        ):
             try:
                 action()
             except Exception as exc:  # the safe state must not raise
@@ -224,22 +257,27 @@ class Cycle:
                 result = action()
                 spent = max(time.perf_counter() - wall0, self.now() - sim0)
                 if spent > self.cell.state_timeout_s:
-                    raise CycleTimeout(f"{self.state}: took {spent:.1f} s > timeout "
-                                       f"{self.cell.state_timeout_s:.1f} s")
+                    raise CycleTimeout(
+                        f"{self.state}: took {spent:.1f} s > timeout "
+                        f"{self.cell.state_timeout_s:.1f} s"
+                    )
                 self.trigger(trigger or result)
         except Exception as exc:  # every failure ends in the safe state, cause logged
             self._enter_safe(exc)
             return self.record
         self.record.outcome = "success"
         self.record.cause = "inserted"
-        self.p.logger.outcome(self.now(), {"outcome": "success", "cause": "inserted",
-                                           "final_state": self.state})
+        self.p.logger.outcome(
+            self.now(), {"outcome": "success", "cause": "inserted", "final_state": self.state}
+        )
         return self.record
 
     def _enter_safe(self, exc: Exception) -> None:
         r = self.record
         r.failed_state = self.state
-        cause = str(exc) if isinstance(exc, CellError) else f"{self.state}: {type(exc).__name__}: {exc}"
+        cause = (
+            str(exc) if isinstance(exc, CellError) else f"{self.state}: {type(exc).__name__}: {exc}"
+        )
         if not cause.startswith(self.state):
             cause = f"{self.state}: {cause}"
         r.cause = cause
@@ -249,5 +287,12 @@ class Cycle:
         self._safe()
         self.secured()
         r.outcome = "failed"
-        self.p.logger.outcome(self.now(), {"outcome": "failed", "cause": cause,
-                                           "final_state": self.state, "failed_state": r.failed_state})
+        self.p.logger.outcome(
+            self.now(),
+            {
+                "outcome": "failed",
+                "cause": cause,
+                "final_state": self.state,
+                "failed_state": r.failed_state,
+            },
+        )

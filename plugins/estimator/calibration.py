@@ -4,8 +4,8 @@ A 4 mm sphere is pressed at random positions and depths; each frame is labelled 
 press's centre and depth (the annotation an engineer makes by hand on a real sensor) with the
 sphere's gradients inside the rigid-contact circle, and flat well away from it. The contact
 circle is also detected with OpenCV and its offset from the annotation reported: on Taxim's
-renders the shadows bias that detection by several pixels, too much to label with. No connector geometry is ever used: the estimator stays
-zero-shot. Everything is seeded.
+renders the shadows bias that detection by several pixels, too much to label with.
+No connector geometry is ever used: the estimator stays zero-shot. Everything is seeded.
 """
 
 from __future__ import annotations
@@ -61,8 +61,12 @@ def detect_contact_circle(image: np.ndarray, background: np.ndarray) -> tuple[fl
 
 
 def label_frame(
-    image: np.ndarray, background: np.ndarray, center_px: tuple[float, float],
-    depth_mm: float, contact_scale: float = 0.4, flat_margin_px: float = 35.0,
+    image: np.ndarray,
+    background: np.ndarray,
+    center_px: tuple[float, float],
+    depth_mm: float,
+    contact_scale: float = 0.4,
+    flat_margin_px: float = 35.0,
 ) -> CalibrationFrame:
     """Label one sphere press from the rig's annotation: where and how deep it pressed.
 
@@ -93,7 +97,9 @@ def label_frame(
 
 
 def sphere_presses(
-    count: int, seed: int, noise: NoiseModel | None = None,
+    count: int,
+    seed: int,
+    noise: NoiseModel | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[list[CalibrationFrame], np.ndarray]:
     """Render and label ``count`` seeded sphere presses; returns frames and the background."""
@@ -115,8 +121,12 @@ def sphere_presses(
 
 
 def train_mlp(
-    frames: list[CalibrationFrame], background: np.ndarray, seed: int, epochs: int = 60,
-    flat_fraction: float = 1.0, log: Callable[[str], None] | None = None,
+    frames: list[CalibrationFrame],
+    background: np.ndarray,
+    seed: int,
+    epochs: int = 60,
+    flat_fraction: float = 1.0,
+    log: Callable[[str], None] | None = None,
 ) -> tuple[MLPGradientModel, float]:
     """Fit the MLP with an L1 loss (gs_sdk); returns the model and its final training MAE."""
     torch.manual_seed(seed)
@@ -128,8 +138,9 @@ def train_mlp(
         flat_mask = f.label_mask & (f.gx == 0) & (f.gy == 0)
         contact = np.flatnonzero((f.label_mask & ~flat_mask).ravel())
         flat = np.flatnonzero(flat_mask.ravel())
-        flat = rng.choice(flat, size=min(len(flat), int(flat_fraction * len(contact)) + 1),
-                          replace=False)
+        flat = rng.choice(
+            flat, size=min(len(flat), int(flat_fraction * len(contact)) + 1), replace=False
+        )
         idx = np.concatenate([contact, flat])
         xs.append(feats[idx])
         ys.append(target[idx])

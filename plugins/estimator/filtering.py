@@ -35,8 +35,11 @@ def masked_level(
     sigma = sigma_mm / (mm_per_pixel * step)
     num = ndimage.gaussian_filter(coarse_h * coarse_m, sigma, mode="nearest")
     den = ndimage.gaussian_filter(coarse_m, sigma, mode="nearest")
-    level = np.where(den > 1e-3, num / np.maximum(den, 1e-3), np.median(coarse_h[coarse_m > 0])
-                     if coarse_m.any() else 0.0)
+    level = np.where(
+        den > 1e-3,
+        num / np.maximum(den, 1e-3),
+        np.median(coarse_h[coarse_m > 0]) if coarse_m.any() else 0.0,
+    )
     zoom = (height_mm.shape[0] / level.shape[0], height_mm.shape[1] / level.shape[1])
     up = ndimage.zoom(level, zoom, order=1, mode="nearest")
     return up[: height_mm.shape[0], : height_mm.shape[1]]
@@ -94,12 +97,16 @@ def hull_area(points: np.ndarray) -> float:
 
 
 def remove_background(
-    points: np.ndarray, eps_mm: float, min_samples: int
+    points: np.ndarray, eps_mm: float, min_samples: int,
+    view_mm: tuple[float, float, float, float] | None = None, border_mm: float = 0.15,
 ) -> tuple[np.ndarray, np.ndarray]:
     """DBSCAN the hole points and drop the cluster with the largest convex-hull area.
 
-    Returns ``(kept_points, labels)``; noise points (label −1) are dropped too. When only one
-    cluster exists it is kept: a face that fills the view leaves no background.
+    That is the paper's rule. Where the housing face ends inside the view, the background
+    can fall apart into several clusters; with ``view_mm = (xmin, xmax, ymin, ymax)`` the
+    clusters that reach the image border are dropped too, unless nothing else would remain
+    (the paper assumes the whole opening lies inside the view). Noise points (label −1) are
+    dropped. Returns ``(kept_points, labels)``.
     """
     if len(points) == 0:
         return points, np.zeros(0, int)
@@ -109,8 +116,27 @@ def remove_background(
         return points[labels >= 0], labels
     areas = {c: hull_area(points[labels == c]) for c in clusters}
     background = max(areas, key=areas.get)
-    keep = (labels >= 0) & (labels != background)
-    return points[keep], labels
+    kept = [c for c in clusters if c != background]
+    if view_mm is not None:
+        xmin, xmax, ymin, ymax = view_mm
+
+        def touches_border(c: int) -> bool:
+            p = points[labels == c]
+            return bool(
+                (p[:, 0].min() < xmin + border_mm) or (p[:, 0].max() > xmax - border_mm)
+                or (p[:, 1].min() < ymin + border_mm) or (p[:, 1].max() > ymax - border_mm)
+            )
+
+        inner = [c for c in kept if not touches_border(c)]
+        kept = inner or kept
+    return points[np.isin(labels, kept)], labels
+
+
+def view_bounds_mm(shape: tuple[int, int], mm_per_pixel: float) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of pixel centres in the sensor frame, mm."""
+    h, w = shape
+    hx, hy = (w - 1) / 2 * mm_per_pixel, (h - 1) / 2 * mm_per_pixel
+    return -hx, hx, -hy, hy
 
 
 def grid_subsample(points: np.ndarray, cell_mm: float) -> np.ndarray:

@@ -49,9 +49,12 @@ class PixelMLP(nn.Module):
     def __init__(self, hidden: int = 32):
         super().__init__()
         self.net = nn.Sequential(
-            nn.Linear(5, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(5, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
             nn.Linear(hidden, 2),
         )
 

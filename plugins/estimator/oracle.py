@@ -25,7 +25,10 @@ class OracleEstimator(Estimator):
     def estimate(self, peg, hole, background) -> Estimate:
         t0 = time.perf_counter()
         if peg.truth is None or hole.truth is None:
-            raise EstimationError("oracle needs simulator ground truth; this is not a simulated cell")
+            raise EstimationError(
+                "oracle needs simulator ground truth; this is not a simulated cell"
+            )
         T = hole.truth.T_s_part @ peg.truth.T_s_part.inverse()
-        return Estimate(T, 1.0, 1.0, 1.0, False, "ORACLE (simulator ground truth)",
-                        time.perf_counter() - t0)
+        return Estimate(
+            T, 1.0, 1.0, 1.0, False, "ORACLE (simulator ground truth)", time.perf_counter() - t0
+        )

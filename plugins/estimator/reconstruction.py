@@ -21,11 +21,15 @@ class Reconstructor:
             self._solvers[shape] = PoissonSolver(*shape)
         return self._solvers[shape]
 
-    def height_mm(self, image: np.ndarray, background: np.ndarray, mm_per_pixel: float) -> np.ndarray:
+    def height_mm(
+        self, image: np.ndarray, background: np.ndarray, mm_per_pixel: float
+    ) -> np.ndarray:
         """Indentation (H, W) in mm: the frame's height minus the no-contact frame's height."""
         solver = self._solver(image.shape[:2])
         key = hash(background.tobytes())
         if key not in self._background_height:
-            self._background_height = {key: solver.solve(*self.model.predict(background, background))}
+            self._background_height = {
+                key: solver.solve(*self.model.predict(background, background))
+            }
         gx, gy = self.model.predict(image, background)
         return (solver.solve(gx, gy) - self._background_height[key]) * mm_per_pixel

@@ -52,8 +52,12 @@ def inlier_ratio(
 
 
 def icp_2d(
-    peg: np.ndarray, hole: np.ndarray, hole_tree: cKDTree, start: np.ndarray,
-    max_iterations: int, tolerance_mm: float = 1e-4,
+    peg: np.ndarray,
+    hole: np.ndarray,
+    hole_tree: cKDTree,
+    start: np.ndarray,
+    max_iterations: int,
+    tolerance_mm: float = 1e-4,
 ) -> tuple[np.ndarray, float]:
     """Point-to-point ICP from ``start`` (3×3); returns the transform and the final RMS (mm)."""
     m = start.copy()
@@ -72,7 +76,10 @@ def icp_2d(
 
 
 def multi_start_icp(
-    peg: np.ndarray, hole: np.ndarray, init_step_deg: float, max_iterations: int,
+    peg: np.ndarray,
+    hole: np.ndarray,
+    init_step_deg: float,
+    max_iterations: int,
     inlier_mm: float,
 ) -> list[Hypothesis]:
     """Run ICP from every initial rotation; hypotheses sorted best first."""
@@ -86,13 +93,21 @@ def multi_start_icp(
         m, rms = icp_2d(peg, hole, tree, start, max_iterations)
         moved = peg @ m[:2, :2].T + m[:2, 2]
         t = SE2.from_matrix(m)
-        out.append(Hypothesis(SE2(t.x_mm, t.y_mm, wrap_deg(t.theta_deg)),
-                              inlier_ratio(moved, hole, tree, inlier_mm), rms, float(alpha)))
+        out.append(
+            Hypothesis(
+                SE2(t.x_mm, t.y_mm, wrap_deg(t.theta_deg)),
+                inlier_ratio(moved, hole, tree, inlier_mm),
+                rms,
+                float(alpha),
+            )
+        )
     out.sort(key=lambda h: (-h.inlier_ratio, h.rms_mm))
     return out
 
 
-def is_symmetric_twin(a: SE2, b: SE2, symmetry_deg, trans_tol_mm: float, rot_tol_deg: float) -> bool:
+def is_symmetric_twin(
+    a: SE2, b: SE2, symmetry_deg, trans_tol_mm: float, rot_tol_deg: float
+) -> bool:
     """True when two hypotheses are the same pose up to the part's rotational symmetry."""
     if np.hypot(a.x_mm - b.x_mm, a.y_mm - b.y_mm) > trans_tol_mm:
         return False
@@ -110,7 +125,8 @@ def margin_to_rival(
         return 0.0
     best = hypotheses[0]
     for h in hypotheses[1:]:
-        if not is_symmetric_twin(best.transform, h.transform, symmetry_deg, trans_tol_mm,
-                                 rot_tol_deg):
+        if not is_symmetric_twin(
+            best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg
+        ):
             return best.inlier_ratio - h.inlier_ratio
     return best.inlier_ratio

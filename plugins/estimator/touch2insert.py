@@ -33,7 +33,9 @@ class Touch2InsertEstimator(Estimator):
     def __init__(self, params: dict[str, Any], context: PluginContext):
         unknown = set(params) - PARAMS
         if unknown:
-            raise EstimationError(f"touch2insert: unknown params {sorted(unknown)}; known {sorted(PARAMS)}")
+            raise EstimationError(
+                f"touch2insert: unknown params {sorted(unknown)}; known {sorted(PARAMS)}"
+            )
         self.recipe = context.recipe
         self.model_name = str(params.get("gradient_model", "mlp"))
         weights = params.get("weights")
@@ -54,7 +56,8 @@ class Touch2InsertEstimator(Estimator):
         proc = self.recipe.process
         peg_h = filtering.peg_relative_height(
             self.reconstructor.height_mm(peg.image, background.image, peg.mm_per_pixel),
-            peg.mm_per_pixel, self.level_sigma_mm,
+            peg.mm_per_pixel,
+            self.level_sigma_mm,
         )
         hole_h = self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel)
         peg_pts = filtering.threshold_points(
@@ -69,7 +72,8 @@ class Touch2InsertEstimator(Estimator):
         )
         hole_pts = filtering.grid_subsample(hole_pts, self.subsample_mm)
         hole_pts, _ = filtering.remove_background(
-            hole_pts, proc.dbscan_eps_mm, proc.dbscan_min_samples
+            hole_pts, proc.dbscan_eps_mm, proc.dbscan_min_samples,
+            filtering.view_bounds_mm(hole_h.shape, hole.mm_per_pixel),
         )
         return peg_h, hole_h, filtering.grid_subsample(peg_pts, self.subsample_mm), hole_pts
 
@@ -84,7 +88,10 @@ class Touch2InsertEstimator(Estimator):
         if len(hole_pts) < 10:
             raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
         hyps = multi_start_icp(
-            peg_pts, hole_pts, proc.icp_init_step_deg, proc.icp_max_iterations,
+            peg_pts,
+            hole_pts,
+            proc.icp_init_step_deg,
+            proc.icp_max_iterations,
             proc.icp_inlier_distance_mm,
         )
         best = hyps[0]
@@ -92,10 +99,15 @@ class Touch2InsertEstimator(Estimator):
             hyps, self.recipe.symmetry_deg, max(0.5, 5 * proc.icp_inlier_distance_mm), 10.0
         )
         return Estimate(
-            T_sp_sh=best.transform, confidence=float(best.inlier_ratio),
-            inlier_ratio=float(best.inlier_ratio), margin=float(margin),
+            T_sp_sh=best.transform,
+            confidence=float(best.inlier_ratio),
+            inlier_ratio=float(best.inlier_ratio),
+            margin=float(margin),
             ambiguous=bool(margin < self.ambiguity_margin),
-            method=f"touch2insert[{self.model_name}]", elapsed_s=time.perf_counter() - t0,
-            peg_points_mm=peg_pts, hole_points_mm=hole_pts, peg_height_mm=peg_h,
+            method=f"touch2insert[{self.model_name}]",
+            elapsed_s=time.perf_counter() - t0,
+            peg_points_mm=peg_pts,
+            hole_points_mm=hole_pts,
+            peg_height_mm=peg_h,
             hole_height_mm=hole_h,
         )

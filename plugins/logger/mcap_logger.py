@@ -70,7 +70,9 @@ class McapRunLogger(RunLogger):
         self._seq = 0
 
     # ----------------------------------------------------------------- lifecycle
-    def open_cycle(self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]) -> str:
+    def open_cycle(
+        self, run_id: str, metadata: dict[str, str], attachments: dict[str, bytes]
+    ) -> str:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._final = self.log_dir / f"{run_id}.mcap"
         self._path = self.log_dir / f"{run_id}.mcap.part"
@@ -90,7 +92,9 @@ class McapRunLogger(RunLogger):
             else:
                 if schema not in schema_ids:
                     fds = build_file_descriptor_set(PROTO_CLASSES[schema])
-                    schema_ids[schema] = w.register_schema(schema, "protobuf", fds.SerializeToString())
+                    schema_ids[schema] = w.register_schema(
+                        schema, "protobuf", fds.SerializeToString()
+                    )
                 self._channels[topic] = w.register_channel(topic, "protobuf", schema_ids[schema])
         w.add_metadata("run", {k: str(v) for k, v in metadata.items()})
         for name, data in attachments.items():
@@ -116,8 +120,11 @@ class McapRunLogger(RunLogger):
 
     # ------------------------------------------------------------------ records
     def state(self, stamp_s, source, dest, trigger) -> None:
-        self._json("/cell/state", stamp_s, {"stamp_s": stamp_s, "source": source, "dest": dest,
-                                            "trigger": trigger})
+        self._json(
+            "/cell/state",
+            stamp_s,
+            {"stamp_s": stamp_s, "source": source, "dest": dest, "trigger": trigger},
+        )
         self.event(stamp_s, "info", f"{source} -> {dest} ({trigger})")
         self._sync()
 
@@ -127,10 +134,18 @@ class McapRunLogger(RunLogger):
         self._write("/cell/log", stamp_s, msg.SerializeToString())
 
     def frame(self, stamp_s, frame: TactileFrame) -> None:
-        topic = {"peg": "/tactile/peg", "hole": "/tactile/hole"}.get(frame.kind or "", "/tactile/background")
+        topic = {"peg": "/tactile/peg", "hole": "/tactile/hole"}.get(
+            frame.kind or "", "/tactile/background"
+        )
         h, w = frame.image.shape[:2]
-        msg = RawImage(frame_id=f"sensor_{frame.kind or 'background'}", width=w, height=h,
-                       encoding="rgb8", step=3 * w, data=np.ascontiguousarray(frame.image).tobytes())
+        msg = RawImage(
+            frame_id=f"sensor_{frame.kind or 'background'}",
+            width=w,
+            height=h,
+            encoding="rgb8",
+            step=3 * w,
+            data=np.ascontiguousarray(frame.image).tobytes(),
+        )
         _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
         self._write(topic, stamp_s, msg.SerializeToString())
 
@@ -144,13 +159,25 @@ class McapRunLogger(RunLogger):
         self._write(topic, stamp_s, msg.SerializeToString())
 
     def estimate(self, stamp_s, estimate: Estimate, oracle: bool = False) -> None:
-        self._json("/cell/estimate", stamp_s, {
-            "T_sp_sh": estimate.T_sp_sh.as_dict(), "confidence": estimate.confidence,
-            "inlier_ratio": estimate.inlier_ratio, "margin": estimate.margin,
-            "ambiguous": estimate.ambiguous, "method": estimate.method,
-            "elapsed_s": estimate.elapsed_s, "oracle": oracle,
-        })
-        moved = estimate.T_sp_sh.apply(estimate.peg_points_mm) if len(estimate.peg_points_mm) else estimate.peg_points_mm
+        self._json(
+            "/cell/estimate",
+            stamp_s,
+            {
+                "T_sp_sh": estimate.T_sp_sh.as_dict(),
+                "confidence": estimate.confidence,
+                "inlier_ratio": estimate.inlier_ratio,
+                "margin": estimate.margin,
+                "ambiguous": estimate.ambiguous,
+                "method": estimate.method,
+                "elapsed_s": estimate.elapsed_s,
+                "oracle": oracle,
+            },
+        )
+        moved = (
+            estimate.T_sp_sh.apply(estimate.peg_points_mm)
+            if len(estimate.peg_points_mm)
+            else estimate.peg_points_mm
+        )
         self._cloud("/estimate/peg_points", stamp_s, moved, "sensor_hole")
         self._cloud("/estimate/hole_points", stamp_s, estimate.hole_points_mm, "sensor_hole")
 
@@ -158,15 +185,28 @@ class McapRunLogger(RunLogger):
         msg = FrameTransform(parent_frame_id=parent, child_frame_id=child)
         _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
         msg.translation.x, msg.translation.y, msg.translation.z = (
-            pose.x_mm / 1000.0, pose.y_mm / 1000.0, z_mm / 1000.0)
+            pose.x_mm / 1000.0,
+            pose.y_mm / 1000.0,
+            z_mm / 1000.0,
+        )
         half = np.radians(pose.theta_deg) / 2
         msg.rotation.z, msg.rotation.w = float(np.sin(half)), float(np.cos(half))
         self._write("/tf", stamp_s, msg.SerializeToString())
 
     def wrench(self, wrench: Wrench) -> None:
-        self._json("/robot/wrench", wrench.stamp_s, {
-            "stamp_s": wrench.stamp_s, "fx": wrench.fx, "fy": wrench.fy, "fz": wrench.fz,
-            "tx": wrench.tx, "ty": wrench.ty, "tz": wrench.tz})
+        self._json(
+            "/robot/wrench",
+            wrench.stamp_s,
+            {
+                "stamp_s": wrench.stamp_s,
+                "fx": wrench.fx,
+                "fy": wrench.fy,
+                "fz": wrench.fz,
+                "tx": wrench.tx,
+                "ty": wrench.ty,
+                "tz": wrench.tz,
+            },
+        )
 
     def outcome(self, stamp_s, outcome: dict[str, Any]) -> None:
         self._json("/cell/outcome", stamp_s, outcome)
@@ -183,5 +223,3 @@ class McapRunLogger(RunLogger):
                 self._file.close()
             self._writer, self._file = None, None
         os.replace(self._path, self._final)
-
-

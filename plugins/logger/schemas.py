@@ -21,8 +21,11 @@ STATE_SCHEMA = {
     "required": ["stamp_s", "source", "dest", "trigger"],
 }
 
-POSE_PROPS = {"x_mm": {"type": "number"}, "y_mm": {"type": "number"},
-              "theta_deg": {"type": "number"}}
+POSE_PROPS = {
+    "x_mm": {"type": "number"},
+    "y_mm": {"type": "number"},
+    "theta_deg": {"type": "number"},
+}
 
 ESTIMATE_SCHEMA = {
     "title": "touch2insert.Estimate",

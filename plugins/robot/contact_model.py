@@ -37,7 +37,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from cell.geometry import SE2, transform_shape
+from cell.geometry import SE2
 from cell.recipe import ConnectorRecipe
 
 
@@ -98,8 +98,12 @@ def lateral_correction(peg_vertices: np.ndarray, opening: BaseGeometry, iteratio
         ex = max_excursion(pts, opening)
         if ex <= 0:
             return shift
-        worst = pts[np.argmax(shapely.distance(opening.exterior, shapely.points(pts[:, 0], pts[:, 1]))
-                              * ~shapely.contains_xy(opening, pts[:, 0], pts[:, 1]))]
+        worst = pts[
+            np.argmax(
+                shapely.distance(opening.exterior, shapely.points(pts[:, 0], pts[:, 1]))
+                * ~shapely.contains_xy(opening, pts[:, 0], pts[:, 1])
+            )
+        ]
         nearest = shapely.ops.nearest_points(opening.exterior, shapely.Point(worst))[0]
         direction = np.array([nearest.x - worst[0], nearest.y - worst[1]])
         shift += direction / (np.linalg.norm(direction) + 1e-12) * (ex + 1e-4)
@@ -108,6 +112,7 @@ def lateral_correction(peg_vertices: np.ndarray, opening: BaseGeometry, iteratio
 
 def narrow_clearance(recipe: ConnectorRecipe) -> tuple[float, float]:
     """(D, d): hole and peg widths (mm) across their narrow side."""
+
     def narrow(shape: BaseGeometry) -> float:
         rect = shape.minimum_rotated_rectangle
         xy = np.asarray(rect.exterior.coords)
@@ -135,12 +140,21 @@ def simulate_insertion(
     placed = SE2(T_h_p.x_mm, T_h_p.y_mm, phi).apply(peg_local)
     capture = opening.buffer(hole.chamfer_mm + recipe.peg.tip_chamfer_mm)
     outside = max_excursion(placed, capture)
-    detail = {"offset_mm": math.hypot(T_h_p.x_mm, T_h_p.y_mm), "rotation_deg": phi,
-              "capture_excess_mm": outside}
+    detail = {
+        "offset_mm": math.hypot(T_h_p.x_mm, T_h_p.y_mm),
+        "rotation_deg": phi,
+        "capture_excess_mm": outside,
+    }
     if outside > 0:
-        return ContactOutcome(False, f"missed the chamfer: the tip lands {outside:.2f} mm "
-                              "outside the lead-in, on the housing face", 0.0,
-                              proc.insertion_force_n, [(0.0, proc.insertion_force_n, 0.0)], detail)
+        return ContactOutcome(
+            False,
+            f"missed the chamfer: the tip lands {outside:.2f} mm "
+            "outside the lead-in, on the housing face",
+            0.0,
+            proc.insertion_force_n,
+            [(0.0, proc.insertion_force_n, 0.0)],
+            detail,
+        )
 
     phi_fit = rotation_tolerance_deg(recipe)
     turn = max(0.0, abs(phi) - phi_fit)
@@ -148,25 +162,40 @@ def simulate_insertion(
     turned = SE2(T_h_p.x_mm, T_h_p.y_mm, phi_after).apply(peg_local)
     delta = float(np.linalg.norm(lateral_correction(turned, opening)))
     lever = max(float(np.max(np.hypot(*peg_local.T))), 1e-3)
-    f_lat = proc.lateral_stiffness_n_per_mm * delta + proc.rotational_stiffness_nmm_per_deg * turn / lever
+    f_lat = (
+        proc.lateral_stiffness_n_per_mm * delta
+        + proc.rotational_stiffness_nmm_per_deg * turn / lever
+    )
     tan_a = math.tan(math.radians(hole.chamfer_angle_deg))
-    detail.update(lateral_correction_mm=delta, rotation_correction_deg=turn,
-                  rotation_tolerance_deg=phi_fit, lateral_force_n=f_lat)
+    detail.update(
+        lateral_correction_mm=delta,
+        rotation_correction_deg=turn,
+        rotation_tolerance_deg=phi_fit,
+        lateral_force_n=f_lat,
+    )
     chamfer_depth = hole.chamfer_mm / tan_a
     profile: list[tuple[float, float, float]] = []
     if f_lat > 0 and mu * tan_a >= 1.0:
-        return ContactOutcome(False, f"wedged on the chamfer: friction {mu} locks a "
-                              f"{hole.chamfer_angle_deg:.0f}° lead-in", 0.0, 0.0, profile, detail)
+        return ContactOutcome(
+            False,
+            f"wedged on the chamfer: friction {mu} locks a {hole.chamfer_angle_deg:.0f}° lead-in",
+            0.0,
+            0.0,
+            profile,
+            detail,
+        )
     f_chamfer = f_lat * (tan_a + mu) / (1.0 - mu * tan_a) if f_lat > 0 else 0.0
     steps = max(2, int(math.ceil(chamfer_depth / params.depth_step_mm)))
     for i in range(1, steps + 1):
         profile.append((chamfer_depth * i / steps, f_chamfer * i / steps, f_lat * i / steps))
     if f_chamfer > limit:
-        cause = (f"jammed in the lead-in: turning the peg {turn:.2f}° beyond its "
-                 f"{phi_fit:.2f}° tolerance needs Fz {f_chamfer:.1f} N > limit {limit:.1f} N"
-                 if turn > 0 and proc.rotational_stiffness_nmm_per_deg * turn / lever > 0.5 * f_lat
-                 else f"force limit on the chamfer: centring {delta:.2f} mm needs Fz "
-                 f"{f_chamfer:.1f} N > limit {limit:.1f} N")
+        cause = (
+            f"jammed in the lead-in: turning the peg {turn:.2f}° beyond its "
+            f"{phi_fit:.2f}° tolerance needs Fz {f_chamfer:.1f} N > limit {limit:.1f} N"
+            if turn > 0 and proc.rotational_stiffness_nmm_per_deg * turn / lever > 0.5 * f_lat
+            else f"force limit on the chamfer: centring {delta:.2f} mm needs Fz "
+            f"{f_chamfer:.1f} N > limit {limit:.1f} N"
+        )
         return ContactOutcome(False, cause, 0.0, f_chamfer, profile, detail)
 
     big_d, small_d = narrow_clearance(recipe)
@@ -175,9 +204,15 @@ def simulate_insertion(
     two_point = gap / tilt if tilt > 0 else math.inf
     detail.update(tilt_rad=tilt, two_point_depth_mm=two_point, clearance_ratio=gap / big_d)
     if two_point < mu * big_d:
-        return ContactOutcome(False, f"wedged at {two_point:.2f} mm: tilt {math.degrees(tilt):.2f}° "
-                              f"exceeds c/μ ({math.degrees(gap / big_d / mu):.2f}°)", two_point,
-                              f_chamfer, profile, detail)
+        return ContactOutcome(
+            False,
+            f"wedged at {two_point:.2f} mm: tilt {math.degrees(tilt):.2f}° "
+            f"exceeds c/μ ({math.degrees(gap / big_d / mu):.2f}°)",
+            two_point,
+            f_chamfer,
+            profile,
+            detail,
+        )
     depth = 0.0
     max_force = f_chamfer
     while depth < proc.insertion_depth_mm - 1e-9:
@@ -191,6 +226,12 @@ def simulate_insertion(
         max_force = max(max_force, f_z)
         profile.append((chamfer_depth + depth, f_z, 0.0))
         if f_z > limit:
-            return ContactOutcome(False, f"jammed at {depth:.2f} mm depth: Fz {f_z:.1f} N > "
-                                  f"limit {limit:.1f} N", depth, f_z, profile, detail)
+            return ContactOutcome(
+                False,
+                f"jammed at {depth:.2f} mm depth: Fz {f_z:.1f} N > limit {limit:.1f} N",
+                depth,
+                f_z,
+                profile,
+                detail,
+            )
     return ContactOutcome(True, "inserted", depth, max_force, profile, detail)

@@ -19,8 +19,15 @@ from cell.errors import DeviceError, GraspLostError
 from cell.geometry import SE2
 from plugins.robot.contact_model import ContactParams, simulate_insertion
 
-PARAMS = {"repeatability_mm", "friction_coefficient", "wrench_rate_hz", "speed_mm_s",
-          "tilt_stiffness_nmm_per_rad", "compliance_center_mm", "grasp_tolerance_mm"}
+PARAMS = {
+    "repeatability_mm",
+    "friction_coefficient",
+    "wrench_rate_hz",
+    "speed_mm_s",
+    "tilt_stiffness_nmm_per_rad",
+    "compliance_center_mm",
+    "grasp_tolerance_mm",
+}
 
 
 class SimRobot(Robot):
@@ -29,7 +36,9 @@ class SimRobot(Robot):
     def __init__(self, params: dict[str, Any], context: PluginContext):
         unknown = set(params) - PARAMS
         if unknown:
-            raise DeviceError(f"sim robot: unknown params {sorted(unknown)}; known {sorted(PARAMS)}")
+            raise DeviceError(
+                f"sim robot: unknown params {sorted(unknown)}; known {sorted(PARAMS)}"
+            )
         if context.world is None:
             raise DeviceError("sim robot needs a simulated world (a cell config with simulation:)")
         self.context = context
@@ -58,8 +67,11 @@ class SimRobot(Robot):
             raise DeviceError(f"sim robot: {fault}")
 
     def health(self) -> dict[str, Any]:
-        return {"ok": "robot" not in self.world.faults, "device": "simulated 6-DoF arm",
-                "repeatability_mm": self.repeatability_mm}
+        return {
+            "ok": "robot" not in self.world.faults,
+            "device": "simulated 6-DoF arm",
+            "repeatability_mm": self.repeatability_mm,
+        }
 
     def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
         self._check_fault()
@@ -73,7 +85,9 @@ class SimRobot(Robot):
         self.world.T_w_ee, self.world.z_ee_mm = reached, z_mm
         if self._holding and "grasp" in self.world.faults:
             self._holding = False
-            raise GraspLostError(f"sim gripper: object lost during move ({self.world.faults['grasp']})")
+            raise GraspLostError(
+                f"sim gripper: object lost during move ({self.world.faults['grasp']})"
+            )
         return reached
 
     def pose(self) -> tuple[SE2, float]:
@@ -124,5 +138,11 @@ class SimRobot(Robot):
         self.world.clock_s = t
         if trace:
             self._wrench = trace[-1]
-        return InsertionResult(outcome.success, outcome.cause, outcome.depth_reached_mm,
-                               outcome.max_force_n, trace, outcome.detail)
+        return InsertionResult(
+            outcome.success,
+            outcome.cause,
+            outcome.depth_reached_mm,
+            outcome.max_force_n,
+            trace,
+            outcome.detail,
+        )

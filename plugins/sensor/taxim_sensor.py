@@ -28,7 +28,9 @@ MM_PER_PIXEL = 18.88 / WIDTH_PX
 
 
 @functools.lru_cache(maxsize=4)
-def taxim_renderer(height: int = HEIGHT_PX, width: int = WIDTH_PX, mm_per_pixel: float = MM_PER_PIXEL):
+def taxim_renderer(
+    height: int = HEIGHT_PX, width: int = WIDTH_PX, mm_per_pixel: float = MM_PER_PIXEL
+):
     """One Taxim instance per process and size (its JIT compile takes a few seconds)."""
     from taxim import CALIB_GELSIGHT_MINI, Taxim
 

@@ -1,0 +1,95 @@
+"""Touch2Insert on rendered peg/hole pairs, and its building blocks on known inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.contracts import PluginContext, TactileFrame
+from cell.errors import EstimationError
+from cell.geometry import SE2, pose_error, rounded_rectangle
+from plugins.estimator import filtering
+from plugins.estimator.oracle import OracleEstimator
+from plugins.estimator.poisson import PoissonSolver
+from plugins.estimator.registration import multi_start_icp
+from plugins.estimator.touch2insert import Touch2InsertEstimator
+from plugins.sensor.heightmap import part_height_map
+from plugins.sensor.noise import NoiseModel
+from plugins.sensor.taxim_sensor import MM_PER_PIXEL, no_contact_image, render
+
+SHAPE = (240, 320)
+
+
+def test_poisson_solver_recovers_a_smooth_surface():
+    rows, cols = np.mgrid[0:240, 0:320]
+    z = 20 * np.exp(-((cols - 140) ** 2 + (rows - 110) ** 2) / (2 * 30**2))
+    gy, gx = np.gradient(z)
+    rec = PoissonSolver(240, 320).solve(gx, gy)
+    assert np.abs((rec - rec.mean()) - (z - z.mean())).max() < 0.2  # of a 20 px bump
+
+
+def test_icp_recovers_a_known_transform(rng):
+    shape = rounded_rectangle(6.0, 2.0, 0.5)
+    import shapely
+
+    pts = rng.uniform([-3, -1], [3, 1], (3000, 2))
+    pts = pts[shapely.contains_xy(shape, pts[:, 0], pts[:, 1])]
+    truth = SE2(1.3, -0.7, 63.0)
+    hyps = multi_start_icp(pts, truth.apply(pts), 10.0, 50, 0.05)
+    trans, rot = pose_error(hyps[0].transform, truth, 180)
+    assert trans < 1e-3 and rot < 1e-2
+
+
+def test_background_removal_drops_the_largest_hull_cluster(rng):
+    blob = rng.normal(0, 0.1, (200, 2))
+    ring_angle = rng.uniform(0, 2 * np.pi, 600)
+    ring = np.column_stack([5 * np.cos(ring_angle), 5 * np.sin(ring_angle)])
+    kept, labels = filtering.remove_background(np.vstack([blob, ring]), 0.5, 5)
+    assert len(np.unique(labels[labels >= 0])) == 2
+    assert np.abs(kept).max() < 1.0  # only the central blob survives
+
+
+def _frames(recipe, T_s_p, T_s_h, seed):
+    noise = NoiseModel(1.0, 0.01, 0.01, np.random.default_rng(seed))
+    bg = TactileFrame(noise.apply(no_contact_image()), MM_PER_PIXEL, 0.0)
+    frames = []
+    for kind, pose in (("peg", T_s_p), ("hole", T_s_h)):
+        img, _, _ = render(part_height_map(recipe, kind, pose, SHAPE, MM_PER_PIXEL), 0.8)
+        frames.append(TactileFrame(noise.apply(img), MM_PER_PIXEL, 0.0, kind))
+    return frames[0], frames[1], bg
+
+
+@pytest.mark.parametrize("name", ["usb_c", "lightning", "audio_jack"])
+def test_estimate_on_rendered_pairs_is_at_least_as_good_as_the_paper(recipes, name):
+    recipe = recipes[name]
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    rng = np.random.default_rng([11, len(name)])  # development poses, not the benchmark grid
+    for _ in range(2):
+        T_s_p = SE2(*rng.uniform(-0.3, 0.3, 2), 0.0)
+        T_s_h = SE2(*rng.uniform(-3.0, 3.0, 2), rng.uniform(0, 360))
+        peg, hole, bg = _frames(recipe, T_s_p, T_s_h, 3)
+        est = estimator.estimate(peg, hole, bg)
+        trans, rot = pose_error(est.T_sp_sh, T_s_h @ T_s_p.inverse(), recipe.symmetry_deg)
+        assert trans < 1.0 and rot < 5.0, f"{name}: {trans:.3f} mm {rot:.2f} deg"
+        assert 0.0 <= est.confidence <= 1.0 and est.confidence >= recipe.process.min_confidence
+
+
+def test_estimator_without_contact_raises(recipes):
+    recipe = recipes["usb_c"]
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    bg = TactileFrame(no_contact_image(), MM_PER_PIXEL, 0.0)
+    with pytest.raises(EstimationError, match="peg points"):
+        estimator.estimate(bg, bg, bg)
+
+
+def test_estimator_rejects_unknown_params(recipes):
+    with pytest.raises(EstimationError, match="unknown params"):
+        Touch2InsertEstimator({"gradient_modle": "mlp"}, PluginContext(recipes["usb_c"], 0))
+
+
+def test_oracle_refuses_frames_without_simulator_truth(recipes):
+    oracle = OracleEstimator({}, PluginContext(recipes["usb_c"], 0))
+    assert oracle.is_oracle
+    bg = TactileFrame(np.zeros((240, 320, 3), np.uint8), MM_PER_PIXEL, 0.0)
+    with pytest.raises(EstimationError, match="ground truth"):
+        oracle.estimate(bg, bg, None)
