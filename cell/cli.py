@@ -97,10 +97,11 @@ def run(
                 e = res.error
                 err_txt = f"err {e['trans_mm']:.3f} mm {e['rot_deg']:.2f}°" if e else "err n/a"
                 colour = "green" if res.outcome == "success" else "red"
-                progress.console.print(
+                out.print(
                     f"cycle {res.cycle:3d}  [{colour}]{res.outcome:7s}[/]  {err_txt:24s} "
                     f"cycle {res.cycle_s:5.2f} s  {res.cause if res.outcome != 'success' else ''}",
                     highlight=False,
+                    soft_wrap=True,
                 )
             progress.advance(task)
             if stop["requested"]:

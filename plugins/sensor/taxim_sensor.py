@@ -14,6 +14,7 @@ gel surface Taxim rendered and its gradients.
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,13 @@ from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor
 from cell.errors import DeviceError
 from plugins.sensor.heightmap import FAR_MM, part_height_map
 from plugins.sensor.noise import NoiseModel
+
+#: XLA's multi-threaded CPU kernels make Taxim's shadow scatter nondeterministic (measured:
+#: about one frame in twelve differs by up to 21 grey levels). Single-threaded XLA is
+#: deterministic at the same speed; it must be set before JAX starts its CPU backend.
+DETERMINISTIC_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + DETERMINISTIC_XLA_FLAGS).strip()
 
 HEIGHT_PX, WIDTH_PX = 240, 320
 MM_PER_PIXEL = 18.88 / WIDTH_PX
@@ -63,9 +71,9 @@ def no_contact_image(height: int = HEIGHT_PX, width: int = WIDTH_PX) -> np.ndarr
     return np.clip(np.asarray(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
-def gradients(gel_height_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gradients (mm per mm) of a height map along x (columns) and y (rows)."""
-    gy, gx = np.gradient(gel_height_mm)
+def gradients(gel_height_mm: np.ndarray, mm_per_pixel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients (mm per mm = px per px) of a height map along x (columns) and y (rows)."""
+    gy, gx = np.gradient(gel_height_mm / mm_per_pixel)
     return gx, gy
 
 
@@ -123,7 +131,7 @@ class TaximSensor(TactileSensor):
         T_s_part = T_w_s.inverse() @ T_w_part
         hm = part_height_map(self.recipe, kind, T_s_part, (HEIGHT_PX, WIDTH_PX), MM_PER_PIXEL)
         image, gel, mask = render(hm, self.recipe.process.press_depth_mm)
-        gx, gy = gradients(gel)
+        gx, gy = gradients(gel, MM_PER_PIXEL)
         truth = SimTruth(gel, gx, gy, mask, T_s_part)
         self.world.advance(0.5)  # press, settle, grab (simulated seconds)
         return TactileFrame(self.noise.apply(image), MM_PER_PIXEL, self.world.clock_s, kind, truth)

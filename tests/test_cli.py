@@ -1,0 +1,91 @@
+"""The ``cell`` command as a user runs it (subprocesses, real files)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import CONNECTORS, ROOT
+from tests.helpers import recipe_copy
+
+CELL = [sys.executable, "-m", "cell.cli"]
+
+
+def cell(*args, cwd=ROOT, check=False):
+    return subprocess.run([*CELL, *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          timeout=600, check=check)
+
+
+def test_run_json_prints_one_object_per_cycle_with_the_promised_keys(tmp_path):
+    proc = cell("run", "audio_jack", "--cycles", "2", "--seed", "4", "--json", "--log-dir", tmp_path)
+    lines = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert len(lines) == 2
+    for i, rec in enumerate(lines):
+        assert rec["cycle"] == i
+        assert {"cycle", "outcome", "cause", "estimate", "truth", "error", "cycle_s", "log"} <= set(rec)
+        assert set(rec["estimate"]) >= {"x_mm", "y_mm", "theta_deg", "confidence"}
+        assert set(rec["error"]) == {"trans_mm", "rot_deg"}
+        assert Path(rec["log"]).exists()
+    ok = all(rec["outcome"] == "success" for rec in lines)
+    assert proc.returncode == (0 if ok else 1)
+
+
+def test_run_exits_nonzero_when_a_cycle_fails_and_names_the_cause(tmp_path):
+    bad = recipe_copy(tmp_path, min_confidence=1.0, retouch_retries=0)
+    proc = cell("run", bad, "--log-dir", tmp_path / "logs")
+    assert proc.returncode == 1
+    assert "below recipe minimum 1.00" in proc.stdout
+    assert "0/1" in proc.stdout
+
+
+def test_run_with_a_bad_recipe_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\n")
+    proc = cell("run", bad, "--log-dir", tmp_path)
+    assert proc.returncode == 2
+    assert "bad.yaml" in proc.stderr and "missing required field" in proc.stderr
+
+
+def test_oracle_run_is_labelled(tmp_path):
+    proc = cell("run", "lightning", "--estimator", "oracle", "--log-dir", tmp_path)
+    assert "ORACLE" in proc.stdout
+
+
+def test_recipes_validate_reports_each_file(tmp_path):
+    good = cell("recipes", "validate", *sorted(CONNECTORS.glob("*.yaml")), "recipes/cells/sim.yaml")
+    assert good.returncode == 0 and good.stdout.count("OK ") == 4
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nsymmetry_deg: 45\n")
+    proc = cell("recipes", "validate", bad)
+    assert proc.returncode == 1 and "symmetry_deg" in proc.stderr
+
+
+def test_schema_and_plugins_and_diagram():
+    schema = json.loads(cell("recipes", "schema", check=True).stdout)
+    assert "connector_recipe" in schema
+    plugins = cell("plugins", "list", check=True).stdout
+    for name in ("taxim_sim", "touch2insert", "oracle", "mcap"):
+        assert name in plugins
+    assert cell("machine", "--diagram", check=True).stdout.startswith("stateDiagram-v2")
+
+
+@pytest.mark.parametrize("unknown", ["cnn"])
+def test_calibrate_unknown_model_is_not_implemented(unknown):
+    proc = cell("calibrate", "--model", unknown)
+    assert proc.returncode == 2 and "not implemented" in proc.stderr
+
+
+def test_calibrate_retrains_a_loadable_mlp(tmp_path):
+    from plugins.estimator.gradient_models import MLPGradientModel
+
+    out = tmp_path / "mlp.npz"
+    proc = cell("calibrate", "--frames", "6", "--epochs", "3", "--output", out)
+    assert proc.returncode == 0, proc.stderr
+    model = MLPGradientModel.load(out)
+    gx, gy = model.predict(np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320, 3), np.uint8))
+    assert gx.shape == (240, 320) and np.isfinite(gx).all()

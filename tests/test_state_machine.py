@@ -1,0 +1,135 @@
+"""The cycle's state machine: every fault path ends in the safe state with a readable log."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcap.reader import make_reader
+
+from cell.runner import Runner
+from cell.sequence import STATES, mermaid_diagram
+from tests.conftest import CONNECTORS, SIM_CELL
+from tests.helpers import cell_copy, recipe_copy
+
+
+def states_and_outcome(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        states, outcome, logs = [], None, []
+        for _, channel, message in reader.iter_messages():
+            if channel.topic == "/cell/state":
+                states.append(json.loads(message.data)["dest"])
+            elif channel.topic == "/cell/outcome":
+                outcome = json.loads(message.data)
+    return states, outcome
+
+
+
+
+def assert_safe_ending(result, failed_state, cause_fragment):
+    assert result.outcome == "failed"
+    assert result.failed_state == failed_state, result.cause
+    assert cause_fragment in result.cause, result.cause
+    states, outcome = states_and_outcome(result.log)
+    assert states[-2:] == ["safe", "aborted"]
+    assert outcome["outcome"] == "failed" and outcome["failed_state"] == failed_state
+
+
+def _fault_after(runner, role, message, when_state):
+    """Inject a device fault once the cycle reaches ``when_state`` (through the logger hook)."""
+    import cell.sequence as seq
+
+    original = seq.Cycle._log_transition
+
+    def hook(self, event):
+        original(self, event)
+        if self.state == when_state:
+            runner.world.faults[role] = message
+
+    return original, hook
+
+
+@pytest.mark.parametrize("role,state,fragment", [
+    ("sensor", "touch", "taxim_sim: camera unplugged"),
+    ("robot", "approach", "sim robot: controller not answering"),
+    ("robot", "stiffness_insert", "sim robot: controller not answering"),
+])
+def test_device_fault_in_any_state_ends_safe(tmp_path, monkeypatch, role, state, fragment):
+    import cell.sequence as seq
+
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    message = fragment.split(": ", 1)[1]
+    original, hook = _fault_after(runner, role, message, state)
+    monkeypatch.setattr(seq.Cycle, "_log_transition", hook)
+    result = runner.run_cycle(0)
+    assert_safe_ending(result, state, fragment)
+
+
+def test_grasp_lost_during_move_ends_safe(tmp_path, monkeypatch):
+    import cell.sequence as seq
+
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    _, hook = _fault_after(runner, "grasp", "fingers slipped", "approach")
+    monkeypatch.setattr(seq.Cycle, "_log_transition", hook)
+    assert_safe_ending(runner.run_cycle(0), "approach", "object lost during move")
+
+
+def test_low_confidence_retouches_then_aborts(tmp_path):
+    recipe = recipe_copy(tmp_path, min_confidence=0.99, retouch_retries=2)
+    runner = Runner(recipe, SIM_CELL, seed=0, log_dir=tmp_path)
+    result = runner.run_cycle(0)
+    assert_safe_ending(result, "estimate", "below recipe minimum 0.99 after 2 re-touches")
+    assert result.retouches == 2
+    states, _ = states_and_outcome(result.log)
+    assert states.count("touch") == 3
+
+
+def test_emergency_stop_ends_safe(tmp_path):
+    calls = {"n": 0}
+
+    def estop():
+        calls["n"] += 1
+        return calls["n"] > 3  # during the fourth state
+
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path,
+                    estop_requested=estop)
+    assert_safe_ending(runner.run_cycle(0), "estimate", "emergency stop")
+
+
+def test_state_timeout_ends_safe(tmp_path):
+    cell = cell_copy(tmp_path, state_timeout_s=0.001)
+    runner = Runner(CONNECTORS / "usb_c.yaml", cell, seed=0, log_dir=tmp_path)
+    assert_safe_ending(runner.run_cycle(0), "grasp_from_jig", "timeout")
+
+
+def test_force_limit_breach_ends_safe(tmp_path):
+    # a stiff controller and a sloppy robot: the chamfer must push hard to centre the peg
+    recipe = recipe_copy(tmp_path, lateral_stiffness_n_per_mm=200.0)
+    cell = cell_copy(tmp_path, {"repeatability_mm": 0.15}, estimator={"plugin": "oracle", "params": {}})
+    runner = Runner(recipe, cell, seed=1, log_dir=tmp_path)
+    result = runner.run_cycle(0)
+    assert_safe_ending(result, "stiffness_insert", "limit 20")
+
+
+def test_oracle_cycles_succeed_and_are_labelled(tmp_path):
+    cell = cell_copy(tmp_path, estimator={"plugin": "oracle", "params": {}})
+    runner = Runner(CONNECTORS / "lightning.yaml", cell, seed=5, log_dir=tmp_path)
+    result = runner.run_cycle(0)
+    assert result.outcome == "success" and result.oracle
+    assert result.error["trans_mm"] < 1e-6
+
+
+def test_same_seed_same_cycle_other_seed_other_cycle(tmp_path):
+    a = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=7, log_dir=tmp_path).run_cycle(0)
+    b = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=7, log_dir=tmp_path).run_cycle(0)
+    c = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=8, log_dir=tmp_path).run_cycle(0)
+    assert a.truth == b.truth and a.estimate == b.estimate and a.outcome == b.outcome
+    assert a.truth != c.truth
+
+
+def test_diagram_lists_every_state():
+    text = mermaid_diagram()
+    assert text.startswith("stateDiagram-v2")
+    for state in STATES:
+        assert state in text
