@@ -17,17 +17,22 @@ CELL = [sys.executable, "-m", "cell.cli"]
 
 
 def cell(*args, cwd=ROOT, check=False):
-    return subprocess.run([*CELL, *map(str, args)], cwd=cwd, capture_output=True, text=True,
-                          timeout=600, check=check)
+    return subprocess.run(
+        [*CELL, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600, check=check
+    )
 
 
 def test_run_json_prints_one_object_per_cycle_with_the_promised_keys(tmp_path):
-    proc = cell("run", "audio_jack", "--cycles", "2", "--seed", "4", "--json", "--log-dir", tmp_path)
+    proc = cell(
+        "run", "audio_jack", "--cycles", "2", "--seed", "4", "--json", "--log-dir", tmp_path
+    )
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     assert len(lines) == 2
     for i, rec in enumerate(lines):
         assert rec["cycle"] == i
-        assert {"cycle", "outcome", "cause", "estimate", "truth", "error", "cycle_s", "log"} <= set(rec)
+        assert {"cycle", "outcome", "cause", "estimate", "truth", "error", "cycle_s", "log"} <= set(
+            rec
+        )
         assert set(rec["estimate"]) >= {"x_mm", "y_mm", "theta_deg", "confidence"}
         assert set(rec["error"]) == {"trans_mm", "rot_deg"}
         assert Path(rec["log"]).exists()

@@ -51,22 +51,29 @@ def test_cycle_log_has_every_topic_with_decoded_content(successful_cycle):
         assert {s for s, _ in msgs[topic]} == {name}
 
     states = [m["dest"] for _, m in msgs["/cell/state"]]
-    assert states == ["grasp_from_jig", "approach", "touch", "estimate", "pre_insert",
-                      "stiffness_insert", "done"]
+    assert states == [
+        "grasp_from_jig",
+        "approach",
+        "touch",
+        "estimate",
+        "pre_insert",
+        "stiffness_insert",
+        "done",
+    ]
     for topic in ("/tactile/peg", "/tactile/hole", "/tactile/background"):
-        (_, img), = msgs[topic]
+        ((_, img),) = msgs[topic]
         assert (img.width, img.height, img.encoding) == (320, 240, "rgb8")
         pixels = np.frombuffer(img.data, np.uint8).reshape(240, 320, 3)
         assert pixels.std() > 1.0
-    (_, est), = msgs["/cell/estimate"]
+    ((_, est),) = msgs["/cell/estimate"]
     assert est["confidence"] >= 0.6 and est["oracle"] is False
     assert est["T_sp_sh"]["x_mm"] == pytest.approx(successful_cycle.estimate["x_mm"])
-    (_, cloud), = msgs["/estimate/hole_points"]
+    ((_, cloud),) = msgs["/estimate/hole_points"]
     assert cloud.point_stride == 12 and len(cloud.data) // 12 > 100
     assert len(msgs["/robot/wrench"]) > 10
     fz = [w["fz"] for _, w in msgs["/robot/wrench"]]
     assert max(fz) <= 20.0 and max(fz) > 0
-    (_, outcome), = msgs["/cell/outcome"]
+    ((_, outcome),) = msgs["/cell/outcome"]
     assert outcome == {"outcome": "success", "cause": "inserted", "final_state": "done"}
     assert {"ee", "hole_estimate"} <= {tf.child_frame_id for _, tf in msgs["/tf"]}
     assert b"usb_c" in attachments["recipe.yaml"] and b"taxim_sim" in attachments["cell.yaml"]

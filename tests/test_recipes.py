@@ -36,23 +36,46 @@ def _write(tmp_path, mutate) -> str:
 
 
 BAD_RECIPES = [
-    ("unknown key", lambda d: d["process"].update(z_thresh=0.3),
-     ["process.z_thresh", "unknown key"]),
-    ("wrong type", lambda d: d["process"].update(force_limit_n="strong"),
-     ["process.force_limit_n", "valid number"]),
+    (
+        "unknown key",
+        lambda d: d["process"].update(z_thresh=0.3),
+        ["process.z_thresh", "unknown key"],
+    ),
+    (
+        "wrong type",
+        lambda d: d["process"].update(force_limit_n="strong"),
+        ["process.force_limit_n", "valid number"],
+    ),
     ("missing field", lambda d: d["hole"].pop("depth_mm"), ["hole.depth_mm", "missing"]),
-    ("peg larger than hole", lambda d: d["peg"]["outline"].update(width_mm=8.5),
-     ["does not fit inside hole.opening"]),
-    ("feature outside outline", lambda d: d["peg"]["features"][0].update(center_mm=[3.5, 0.0]),
-     ["peg.features[0]", "outside peg.outline"]),
-    ("larger than the field of view",
-     lambda d: (d["peg"]["outline"].update(width_mm=19.5), d["hole"]["opening"].update(width_mm=19.6)),
-     ["larger than the sensor's field of view"]),
+    (
+        "peg larger than hole",
+        lambda d: d["peg"]["outline"].update(width_mm=8.5),
+        ["does not fit inside hole.opening"],
+    ),
+    (
+        "feature outside outline",
+        lambda d: d["peg"]["features"][0].update(center_mm=[3.5, 0.0]),
+        ["peg.features[0]", "outside peg.outline"],
+    ),
+    (
+        "larger than the field of view",
+        lambda d: (
+            d["peg"]["outline"].update(width_mm=19.5),
+            d["hole"]["opening"].update(width_mm=19.6),
+        ),
+        ["larger than the sensor's field of view"],
+    ),
     ("bad symmetry", lambda d: d.update(symmetry_deg=90), ["symmetry_deg", "expected"]),
-    ("negative chamfer", lambda d: d["hole"].update(chamfer_mm=-0.1),
-     ["hole.chamfer_mm", "greater than or equal to 0"]),
-    ("unknown shape", lambda d: d["peg"].update(outline={"shape": "hexagon", "size_mm": 3}),
-     ["peg.outline", "hexagon"]),
+    (
+        "negative chamfer",
+        lambda d: d["hole"].update(chamfer_mm=-0.1),
+        ["hole.chamfer_mm", "greater than or equal to 0"],
+    ),
+    (
+        "unknown shape",
+        lambda d: d["peg"].update(outline={"shape": "hexagon", "size_mm": 3}),
+        ["peg.outline", "hexagon"],
+    ),
 ]
 
 
@@ -87,7 +110,9 @@ def test_polygon_shape_makes_a_new_connector_without_code(tmp_path):
         peg:
           outline: {shape: polygon, points_mm: [[-2, -1], [2, -1], [2, 0.5], [1.5, 1], [-2, 1]]}
         hole:
-          opening: {shape: polygon, points_mm: [[-2.1, -1.1], [2.1, -1.1], [2.1, 0.55], [1.55, 1.1], [-2.1, 1.1]]}
+          opening:
+            shape: polygon
+            points_mm: [[-2.1, -1.1], [2.1, -1.1], [2.1, 0.55], [1.55, 1.1], [-2.1, 1.1]]
           chamfer_mm: 0.2
           depth_mm: 5
         process: {insertion_depth_mm: 4, force_limit_n: 10}

@@ -16,15 +16,13 @@ from tests.helpers import cell_copy, recipe_copy
 def states_and_outcome(path):
     with open(path, "rb") as f:
         reader = make_reader(f)
-        states, outcome, logs = [], None, []
+        states, outcome = [], None
         for _, channel, message in reader.iter_messages():
             if channel.topic == "/cell/state":
                 states.append(json.loads(message.data)["dest"])
             elif channel.topic == "/cell/outcome":
                 outcome = json.loads(message.data)
     return states, outcome
-
-
 
 
 def assert_safe_ending(result, failed_state, cause_fragment):
@@ -50,11 +48,14 @@ def _fault_after(runner, role, message, when_state):
     return original, hook
 
 
-@pytest.mark.parametrize("role,state,fragment", [
-    ("sensor", "touch", "taxim_sim: camera unplugged"),
-    ("robot", "approach", "sim robot: controller not answering"),
-    ("robot", "stiffness_insert", "sim robot: controller not answering"),
-])
+@pytest.mark.parametrize(
+    "role,state,fragment",
+    [
+        ("sensor", "touch", "taxim_sim: camera unplugged"),
+        ("robot", "approach", "sim robot: controller not answering"),
+        ("robot", "stiffness_insert", "sim robot: controller not answering"),
+    ],
+)
 def test_device_fault_in_any_state_ends_safe(tmp_path, monkeypatch, role, state, fragment):
     import cell.sequence as seq
 
@@ -92,8 +93,9 @@ def test_emergency_stop_ends_safe(tmp_path):
         calls["n"] += 1
         return calls["n"] > 3  # during the fourth state
 
-    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path,
-                    estop_requested=estop)
+    runner = Runner(
+        CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path, estop_requested=estop
+    )
     assert_safe_ending(runner.run_cycle(0), "estimate", "emergency stop")
 
 
@@ -106,7 +108,9 @@ def test_state_timeout_ends_safe(tmp_path):
 def test_force_limit_breach_ends_safe(tmp_path):
     # a stiff controller and a sloppy robot: the chamfer must push hard to centre the peg
     recipe = recipe_copy(tmp_path, lateral_stiffness_n_per_mm=200.0)
-    cell = cell_copy(tmp_path, {"repeatability_mm": 0.15}, estimator={"plugin": "oracle", "params": {}})
+    cell = cell_copy(
+        tmp_path, {"repeatability_mm": 0.15}, estimator={"plugin": "oracle", "params": {}}
+    )
     runner = Runner(recipe, cell, seed=1, log_dir=tmp_path)
     result = runner.run_cycle(0)
     assert_safe_ending(result, "stiffness_insert", "limit 20")

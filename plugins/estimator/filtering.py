@@ -97,8 +97,11 @@ def hull_area(points: np.ndarray) -> float:
 
 
 def remove_background(
-    points: np.ndarray, eps_mm: float, min_samples: int,
-    view_mm: tuple[float, float, float, float] | None = None, border_mm: float = 0.15,
+    points: np.ndarray,
+    eps_mm: float,
+    min_samples: int,
+    view_mm: tuple[float, float, float, float] | None = None,
+    border_mm: float = 0.15,
 ) -> tuple[np.ndarray, np.ndarray]:
     """DBSCAN the hole points and drop the cluster with the largest convex-hull area.
 
@@ -123,8 +126,10 @@ def remove_background(
         def touches_border(c: int) -> bool:
             p = points[labels == c]
             return bool(
-                (p[:, 0].min() < xmin + border_mm) or (p[:, 0].max() > xmax - border_mm)
-                or (p[:, 1].min() < ymin + border_mm) or (p[:, 1].max() > ymax - border_mm)
+                (p[:, 0].min() < xmin + border_mm)
+                or (p[:, 0].max() > xmax - border_mm)
+                or (p[:, 1].min() < ymin + border_mm)
+                or (p[:, 1].max() > ymax - border_mm)
             )
 
         inner = [c for c in kept if not touches_border(c)]
@@ -132,7 +137,9 @@ def remove_background(
     return points[np.isin(labels, kept)], labels
 
 
-def view_bounds_mm(shape: tuple[int, int], mm_per_pixel: float) -> tuple[float, float, float, float]:
+def view_bounds_mm(
+    shape: tuple[int, int], mm_per_pixel: float
+) -> tuple[float, float, float, float]:
     """(xmin, xmax, ymin, ymax) of pixel centres in the sensor frame, mm."""
     h, w = shape
     hx, hy = (w - 1) / 2 * mm_per_pixel, (h - 1) / 2 * mm_per_pixel

@@ -72,7 +72,9 @@ class Touch2InsertEstimator(Estimator):
         )
         hole_pts = filtering.grid_subsample(hole_pts, self.subsample_mm)
         hole_pts, _ = filtering.remove_background(
-            hole_pts, proc.dbscan_eps_mm, proc.dbscan_min_samples,
+            hole_pts,
+            proc.dbscan_eps_mm,
+            proc.dbscan_min_samples,
             filtering.view_bounds_mm(hole_h.shape, hole.mm_per_pixel),
         )
         return peg_h, hole_h, filtering.grid_subsample(peg_pts, self.subsample_mm), hole_pts

@@ -29,7 +29,8 @@ from plugins.sensor.noise import NoiseModel
 #: deterministic at the same speed; it must be set before JAX starts its CPU backend.
 DETERMINISTIC_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 if "xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + DETERMINISTIC_XLA_FLAGS).strip()
+    _flags = os.environ.get("XLA_FLAGS", "") + " " + DETERMINISTIC_XLA_FLAGS
+    os.environ["XLA_FLAGS"] = _flags.strip()
 
 HEIGHT_PX, WIDTH_PX = 240, 320
 MM_PER_PIXEL = 18.88 / WIDTH_PX
