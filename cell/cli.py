@@ -225,6 +225,98 @@ def calibrate(
     out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
 
 
+bench_app = typer.Typer(help="Seeded benchmarks on the simulated cell.", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("estimation")
+def bench_estimation(
+    connector: list[str] = typer.Option(
+        ["usb_c", "lightning", "audio_jack"], help="recipe names or files (repeatable)"
+    ),
+    poses: int = typer.Option(64, min=1, help="seeded poses per connector"),
+    seed: int = typer.Option(1000, help="dataset seed (not a tuning seed)"),
+    estimator: str = typer.Option("touch2insert", help="estimator plugin"),
+    cell: Path = typer.Option(Path("recipes/cells/sim.yaml"), help="cell config (sensor plugin)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """Estimation error on seeded poses (Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°)."""
+    from cell.bench import estimation_benchmark, summarize_errors
+    from cell.recipe import load_cell, load_recipe
+    from cell.runner import resolve_recipe
+
+    try:
+        cell_cfg = load_cell(cell)
+        recipes = [load_recipe(resolve_recipe(c)) for c in connector]
+    except CellError as exc:
+        _fail(str(exc))
+    rows = {}
+    for recipe in recipes:
+        with Progress(
+            TextColumn(recipe.name),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=err,
+            transient=True,
+        ) as progress:
+            task = progress.add_task(recipe.name, total=poses)
+            res = estimation_benchmark(
+                recipe,
+                cell_cfg,
+                estimator,
+                poses,
+                seed,
+                progress=lambda i, task=task: progress.update(task, completed=i),
+            )
+        rows[recipe.name] = summarize_errors(res)
+    if json_out:
+        from cell import __version__
+
+        print(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "poses": poses,
+                    "estimator": estimator,
+                    "software": __version__,
+                    "results": rows,
+                },
+                indent=2,
+            )
+        )
+        return
+    t = Table(
+        "connector",
+        "poses",
+        "failed",
+        "trans mean",
+        "trans std",
+        "trans p95",
+        "trans max",
+        "rot mean",
+        "rot p95",
+        "rot max",
+        "est. median",
+        "est. p95",
+        title=f"estimation, {estimator}, seed {seed} (mm, degrees, seconds)",
+    )
+    for name, r in rows.items():
+        t.add_row(
+            name,
+            str(r["poses"]),
+            str(r["failed"]),
+            *(
+                f"{r[k]:.3f}"
+                for k in ("trans_mm_mean", "trans_mm_std", "trans_mm_p95", "trans_mm_max")
+            ),
+            *(f"{r[k]:.2f}" for k in ("rot_deg_mean", "rot_deg_p95", "rot_deg_max")),
+            f"{r['estimate_s_median']:.3f}",
+            f"{r['estimate_s_p95']:.3f}",
+        )
+    out.print(t)
+
+
 def main() -> None:  # pragma: no cover
     app()
 

@@ -324,24 +324,23 @@ def _load_yaml(path: Path) -> Any:
     return data
 
 
-def load_recipe(path: str | Path) -> ConnectorRecipe:
-    """Load and validate a connector recipe; raises :class:`RecipeError`."""
+def _load_model(path: str | Path, model: type[StrictModel]) -> Any:
     path = Path(path)
     data = _load_yaml(path)
     try:
-        return ConnectorRecipe.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         raise RecipeError(_format_errors(path, exc)) from None
+
+
+def load_recipe(path: str | Path) -> ConnectorRecipe:
+    """Load and validate a connector recipe; raises :class:`RecipeError`."""
+    return _load_model(path, ConnectorRecipe)
 
 
 def load_cell(path: str | Path) -> CellConfig:
     """Load and validate a cell config; raises :class:`RecipeError`."""
-    path = Path(path)
-    data = _load_yaml(path)
-    try:
-        return CellConfig.model_validate(data)
-    except ValidationError as exc:
-        raise RecipeError(_format_errors(path, exc)) from None
+    return _load_model(path, CellConfig)
 
 
 def load_any(path: str | Path) -> ConnectorRecipe | CellConfig:

@@ -94,3 +94,15 @@ def test_calibrate_retrains_a_loadable_mlp(tmp_path):
     model = MLPGradientModel.load(out)
     gx, gy = model.predict(np.zeros((240, 320, 3), np.uint8), np.zeros((240, 320, 3), np.uint8))
     assert gx.shape == (240, 320) and np.isfinite(gx).all()
+
+
+def test_bench_estimation_json_reports_every_statistic():
+    proc = cell(
+        "bench", "estimation", "--connector", "lightning", "--poses", "2", "--seed", "5", "--json"
+    )
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    row = doc["results"]["lightning"]
+    assert doc["seed"] == 5 and row["poses"] == 2 and row["failed"] == 0
+    assert 0 <= row["trans_mm_mean"] < 1.0 and row["trans_mm_max"] >= row["trans_mm_mean"]
+    assert row["estimate_s_median"] > 0

@@ -45,6 +45,15 @@ def masked_level(
     return up[: height_mm.shape[0], : height_mm.shape[1]]
 
 
+def remove_drift(rel: np.ndarray, mm_per_pixel: float, sigma_mm: float) -> np.ndarray:
+    """Subtract the smooth reference surface from a map that is ~0 on its reference pixels
+    and raised on the part (the reference is re-estimated once after the first pass)."""
+    for _ in range(2):
+        reference = rel < 0.5 * np.percentile(rel, 99.0)
+        rel = rel - masked_level(rel, reference, mm_per_pixel, sigma_mm)
+    return rel
+
+
 def peg_relative_height(
     height_mm: np.ndarray, mm_per_pixel: float, sigma_mm: float | None = None
 ) -> np.ndarray:
@@ -55,12 +64,7 @@ def peg_relative_height(
     level; a tip covers less than half the view).
     """
     rel = height_mm - np.median(height_mm)
-    if sigma_mm is None:
-        return rel
-    for _ in range(2):
-        untouched = rel < 0.5 * np.percentile(rel, 99.0)
-        rel = rel - masked_level(rel, untouched, mm_per_pixel, sigma_mm)
-    return rel
+    return rel if sigma_mm is None else remove_drift(rel, mm_per_pixel, sigma_mm)
 
 
 def flipped_hole_height(
@@ -73,12 +77,7 @@ def flipped_hole_height(
     removed); without it, the image's 95th percentile (the paper's global flip).
     """
     flipped = np.percentile(height_mm, 95.0) - height_mm
-    if sigma_mm is None:
-        return flipped
-    for _ in range(2):
-        face = flipped < 0.5 * np.percentile(flipped, 99.0)
-        flipped = flipped - masked_level(flipped, face, mm_per_pixel, sigma_mm)
-    return flipped
+    return flipped if sigma_mm is None else remove_drift(flipped, mm_per_pixel, sigma_mm)
 
 
 def threshold_points(cloud: np.ndarray, z_threshold_mm: float) -> np.ndarray:

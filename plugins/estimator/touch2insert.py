@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame
+from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame, check_params
 from cell.errors import EstimationError
 from plugins.estimator import filtering
 from plugins.estimator.gradient_models import load_model
@@ -31,11 +31,7 @@ class Touch2InsertEstimator(Estimator):
     """Reconstruct, filter, register."""
 
     def __init__(self, params: dict[str, Any], context: PluginContext):
-        unknown = set(params) - PARAMS
-        if unknown:
-            raise EstimationError(
-                f"touch2insert: unknown params {sorted(unknown)}; known {sorted(PARAMS)}"
-            )
+        check_params("touch2insert", params, PARAMS, EstimationError)
         self.recipe = context.recipe
         self.model_name = str(params.get("gradient_model", "mlp"))
         weights = params.get("weights")

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.contracts import InsertionResult, PluginContext, Robot, Wrench
+from cell.contracts import InsertionResult, PluginContext, Robot, Wrench, check_params
 from cell.errors import DeviceError, GraspLostError
 from cell.geometry import SE2
 from plugins.robot.contact_model import ContactParams, simulate_insertion
@@ -34,11 +34,7 @@ class SimRobot(Robot):
     """Kinematic arm with repeatability noise, a gripper and a wrench sensor."""
 
     def __init__(self, params: dict[str, Any], context: PluginContext):
-        unknown = set(params) - PARAMS
-        if unknown:
-            raise DeviceError(
-                f"sim robot: unknown params {sorted(unknown)}; known {sorted(PARAMS)}"
-            )
+        check_params("sim robot", params, PARAMS, DeviceError)
         if context.world is None:
             raise DeviceError("sim robot needs a simulated world (a cell config with simulation:)")
         self.context = context

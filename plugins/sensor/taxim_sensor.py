@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor
+from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor, check_params
 from cell.errors import DeviceError
 from plugins.sensor.heightmap import FAR_MM, part_height_map
 from plugins.sensor.noise import NoiseModel
@@ -78,6 +78,9 @@ def gradients(gel_height_mm: np.ndarray, mm_per_pixel: float) -> tuple[np.ndarra
     return gx, gy
 
 
+PARAMS = {"pixel_noise_sigma", "illumination_drift", "exposure_drift"}
+
+
 class TaximSensor(TactileSensor):
     """The simulated sensor plugin (``taxim_sim``).
 
@@ -86,9 +89,7 @@ class TaximSensor(TactileSensor):
     """
 
     def __init__(self, params: dict[str, Any], context: PluginContext):
-        unknown = set(params) - {"pixel_noise_sigma", "illumination_drift", "exposure_drift"}
-        if unknown:
-            raise DeviceError(f"taxim_sim: unknown params {sorted(unknown)}")
+        check_params("taxim_sim", params, PARAMS, DeviceError)
         self.recipe = context.recipe
         self.context = context
         if context.world is None:
