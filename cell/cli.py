@@ -26,7 +26,8 @@ plugins_app = typer.Typer(help="Inspect installed plugins.", no_args_is_help=Tru
 app.add_typer(recipes_app, name="recipes")
 app.add_typer(plugins_app, name="plugins")
 err = Console(stderr=True)
-out = Console()
+# tables must not be cut when stdout is a file or a pipe
+out = Console() if sys.stdout.isatty() else Console(width=200)
 
 
 def _fail(message: str, code: int = 2) -> None:

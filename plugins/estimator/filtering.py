@@ -101,14 +101,18 @@ def remove_background(
     min_samples: int,
     view_mm: tuple[float, float, float, float] | None = None,
     border_mm: float = 0.15,
+    min_fraction: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """DBSCAN the hole points and drop the cluster with the largest convex-hull area.
+    """Cluster the hole points with DBSCAN and drop the background.
 
-    That is the paper's rule. Where the housing face ends inside the view, the background
-    can fall apart into several clusters; with ``view_mm = (xmin, xmax, ymin, ymax)`` the
-    clusters that reach the image border are dropped too, unless nothing else would remain
-    (the paper assumes the whole opening lies inside the view). Noise points (label −1) are
-    dropped. Returns ``(kept_points, labels)``.
+    The paper drops the cluster with the largest convex hull. That fails when the housing
+    face fills the view: the opening is then the largest cluster and a sliver of border
+    artefact survives. With ``view_mm = (xmin, xmax, ymin, ymax)``, the background is instead
+    every cluster that reaches the image border (background surrounds a finite face and runs
+    off the view), and clusters smaller than ``min_fraction`` of the largest survivor are
+    dropped as artefacts. Where every cluster reaches the border (an opening cut by the view),
+    the paper's rule applies. Noise points (label −1) are dropped. Returns
+    ``(kept_points, labels)``.
     """
     if len(points) == 0:
         return points, np.zeros(0, int)
@@ -116,9 +120,13 @@ def remove_background(
     clusters = [c for c in np.unique(labels) if c >= 0]
     if len(clusters) <= 1:
         return points[labels >= 0], labels
-    areas = {c: hull_area(points[labels == c]) for c in clusters}
-    background = max(areas, key=areas.get)
-    kept = [c for c in clusters if c != background]
+
+    def paper_rule() -> list[int]:
+        areas = {c: hull_area(points[labels == c]) for c in clusters}
+        background = max(areas, key=areas.get)
+        return [c for c in clusters if c != background]
+
+    kept = paper_rule()
     if view_mm is not None:
         xmin, xmax, ymin, ymax = view_mm
 
@@ -131,8 +139,10 @@ def remove_background(
                 or (p[:, 1].max() > ymax - border_mm)
             )
 
-        inner = [c for c in kept if not touches_border(c)]
-        kept = inner or kept
+        inner = [c for c in clusters if not touches_border(c)]
+        if inner:
+            sizes = {c: int((labels == c).sum()) for c in inner}
+            kept = [c for c in inner if sizes[c] >= min_fraction * max(sizes.values())]
     return points[np.isin(labels, kept)], labels
 
 
