@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 install: $(STAMP)
 
+# `cell run` exits 1 when any cycle failed; the demo reports that instead of failing make.
 demo: $(STAMP)
-	$(BIN)/cell run usb_c --cycles 20 --seed 0
+	$(BIN)/cell run usb_c --cycles 20 --seed 0 || echo "some cycles failed: see the summary above and the logs in logs/"
 
 test: $(STAMP)
 	$(BIN)/ruff check cell plugins tests
