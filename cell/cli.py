@@ -25,7 +25,7 @@ recipes_app = typer.Typer(help="Check connector recipes and cell configs.", no_a
 plugins_app = typer.Typer(help="Inspect installed plugins.", no_args_is_help=True)
 app.add_typer(recipes_app, name="recipes")
 app.add_typer(plugins_app, name="plugins")
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)
 # tables must not be cut when stdout is a file or a pipe
 out = Console() if sys.stdout.isatty() else Console(width=200)
 
@@ -316,6 +316,151 @@ def bench_estimation(
             f"{r['estimate_s_p95']:.3f}",
         )
     out.print(t)
+
+
+logs_app = typer.Typer(help="List, summarise, verify and repair run logs.", no_args_is_help=True)
+app.add_typer(logs_app, name="logs")
+
+
+@app.command()
+def audit(
+    log: Path = typer.Argument(..., help="a run log (.mcap, or an interrupted .mcap.part)"),
+    json_out: bool = typer.Option(False, "--json", help="print the audit as one JSON document"),
+) -> None:
+    """What happened in a cycle and why.
+
+    Exit 0 success, 1 failed cycle, 2 unreadable or tampered log.
+    """
+    from cell import logindex
+    from cell.audit import audit_log
+    from cell.errors import LogError
+
+    try:
+        result = audit_log(log)
+        entry = logindex.entry_for(log)
+        if entry is not None and entry.get("sha256") != logindex.file_sha256(log):
+            raise LogError(f"{log}: tampered: its SHA-256 differs from the index entry")
+    except LogError as exc:
+        _fail(str(exc))
+    if json_out:
+        print(json.dumps(result.as_json(), indent=2))
+        raise typer.Exit(result.exit_code)
+    colour = {"success": "green", "failed": "red"}.get(result.outcome, "yellow")
+    out.print(
+        f"[bold]{result.run_id}[/]  recipe {result.recipe}  seed {result.seed}  "
+        f"[{colour}]{result.outcome.upper()}[/]"
+        + ("" if result.complete else "  (interrupted log)")
+    )
+    t = Table("state", "entered (s)", "duration (s)", "via")
+    for span in result.states:
+        dur = "" if span.duration_s is None else f"{span.duration_s:.2f}"
+        t.add_row(span.state, f"{span.entered_s:.2f}", dur, span.trigger)
+    out.print(t)
+    if result.estimate:
+        e = result.estimate
+        p = e["T_sp_sh"]
+        out.print(
+            f"estimate: x {p['x_mm']:.3f} mm, y {p['y_mm']:.3f} mm, θ {p['theta_deg']:.2f}°, "
+            f"confidence {e['confidence']:.2f}, margin {e['margin']:.2f}, "
+            f"ambiguous {e['ambiguous']}, {e['method']}",
+            highlight=False,
+        )
+    if result.wrench_samples:
+        out.print(
+            f"insertion: {result.wrench_samples} wrench samples, "
+            f"peak Fz {result.max_force_n:.1f} N, "
+            f"limit {result.force_limit_n} N",
+            highlight=False,
+        )
+    out.print(f"cause: {result.cause}", highlight=False, soft_wrap=True)
+    raise typer.Exit(result.exit_code)
+
+
+@logs_app.command("ls")
+def logs_ls(
+    log_dir: Path = typer.Option(Path("logs"), help="log folder"),
+    failed: bool = typer.Option(False, "--failed", help="only failed cycles"),
+    recipe: str | None = typer.Option(None, help="only this recipe"),
+    since: str | None = typer.Option(None, help="only runs that started at or after this ISO date"),
+) -> None:
+    """List the runs in a folder's index."""
+    from cell.logquery import select
+
+    rows = select(log_dir, failed, recipe, since)
+    for r in rows:
+        cause = r["cause"] if r["outcome"] != "success" else ""
+        print(f"{r['start'][:19]}  {r['outcome']:8s}  {r['recipe']:12s}  {r['file']}  {cause}")
+    err.print(f"{len(rows)} run(s)")
+
+
+@logs_app.command("stats")
+def logs_stats(log_dir: Path = typer.Option(Path("logs"), help="log folder")) -> None:
+    """Success rate, failure causes and median cycle time per recipe."""
+    from cell.logquery import stats
+
+    t = Table("recipe", "runs", "success", "median cycle (s)", "failure causes")
+    for name, s in stats(log_dir).items():
+        causes = "; ".join(f"{n} × {c}" for c, n in s["causes"].items())
+        t.add_row(
+            name,
+            str(s["runs"]),
+            f"{100 * s['success_rate']:.1f} %",
+            f"{s['median_cycle_s']:.2f}",
+            causes,
+        )
+    out.print(t)
+
+
+@logs_app.command("verify")
+def logs_verify(log_dir: Path = typer.Option(Path("logs"), help="log folder")) -> None:
+    """Check the index's hash chain and every log's SHA-256. Exit 2 when anything is wrong."""
+    from cell import logindex
+
+    problems = logindex.verify(log_dir)
+    for p in problems:
+        err.print(str(p), highlight=False, markup=False)
+    n = len(logindex.read(log_dir))
+    if problems:
+        err.print(f"{len(problems)} problem(s) in {log_dir} ({n} indexed runs)")
+        raise typer.Exit(2)
+    out.print(f"OK: {n} indexed runs, chain and files intact")
+
+
+@logs_app.command("repair")
+def logs_repair(
+    logs: list[Path] = typer.Argument(..., help="interrupted logs (*.mcap.part)"),
+) -> None:
+    """Rewrite interrupted logs into fully indexed files and add them to the index."""
+    from cell import logindex
+    from cell.audit import audit_log
+    from cell.errors import LogError
+    from cell.logrepair import repair
+
+    bad = 0
+    for p in logs:
+        try:
+            before = audit_log(p)
+            fixed, torn = repair(p)
+        except LogError as exc:
+            bad += 1
+            err.print(str(exc), highlight=False, markup=False)
+            continue
+        logindex.append(
+            fixed.parent,
+            {
+                "run_id": before.run_id,
+                "start": "",
+                "end": "",
+                "recipe": before.recipe,
+                "recipe_hash": "",
+                "outcome": "interrupted",
+                "cause": before.cause,
+                "file": fixed.name,
+                "sha256": logindex.file_sha256(fixed),
+            },
+        )
+        out.print(f"repaired {p} -> {fixed} ({before.cause})", highlight=False)
+    raise typer.Exit(2 if bad else 0)
 
 
 def main() -> None:  # pragma: no cover

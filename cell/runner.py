@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from cell import __version__, registry
+from cell import __version__, logindex, registry
 from cell.contracts import PluginContext
 from cell.errors import PluginError
 from cell.geometry import pose_error
@@ -179,6 +179,7 @@ class Runner:
             "cell.yaml": self.cell_path.read_bytes(),
         }
         t0 = time.perf_counter()
+        started = datetime.now(UTC)
         path = logger.open_cycle(run_id, self.metadata(cycle, run_id), attachments)
         try:
             record = Cycle(
@@ -191,6 +192,7 @@ class Runner:
         finally:
             logger.close_cycle()
         elapsed = time.perf_counter() - t0
+        self._index(Path(path), run_id, started, record)
         est = record.estimate
         truth = error = None
         if (
@@ -227,6 +229,25 @@ class Runner:
             path,
             self.cell.estimator.plugin,
             bool(getattr(self.estimator, "is_oracle", False)),
+        )
+
+    def _index(self, path: Path, run_id: str, started: datetime, record) -> None:
+        """Append the finished log to the folder's tamper-evident index."""
+        if not path.exists():
+            return
+        logindex.append(
+            path.parent,
+            {
+                "run_id": run_id,
+                "start": started.isoformat(),
+                "end": datetime.now(UTC).isoformat(),
+                "recipe": self.recipe.name,
+                "recipe_hash": self.recipe.content_hash(),
+                "outcome": record.outcome,
+                "cause": record.cause,
+                "file": path.name,
+                "sha256": logindex.file_sha256(path),
+            },
         )
 
     def run(self, cycles: int) -> Iterator[CycleResult]:

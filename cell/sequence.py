@@ -168,6 +168,8 @@ class Cycle:
         r = self.record
         est = self.p.estimator.estimate(r.peg, r.hole, r.background)
         r.estimate_wall_s = time.perf_counter() - t0
+        if self.world is not None:  # the estimate's compute time is real time of the cycle
+            self.world.advance(r.estimate_wall_s)
         r.estimate = est
         self.p.logger.estimate(
             self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False)

@@ -82,7 +82,9 @@ class McapRunLogger(RunLogger):
             self._file = open(self._path, "xb")  # noqa: SIM115 - closed in close_cycle
         except OSError as exc:
             raise LogError(f"{self._path}: cannot create log ({exc.strerror})") from exc
-        w = Writer(self._file, chunk_size=1, compression=CompressionType.ZSTD)
+        w = Writer(
+            self._file, chunk_size=1, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         w.start(profile="", library="touch2insert")
         schema_ids: dict[str, int] = {}
         for topic, schema in TOPICS.items():

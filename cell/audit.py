@@ -1,0 +1,140 @@
+"""What happened in a cycle, from its run log: timeline, estimate, forces, outcome, cause.
+
+Only the small JSON channels are read (state, estimate, outcome, wrench); image
+chunks are never decompressed for a timeline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cell.logread import RunLog, read_log
+
+TIMELINE_TOPICS = ["/cell/state", "/cell/estimate", "/cell/outcome", "/robot/wrench"]
+
+
+@dataclass
+class StateSpan:
+    """One visit of a state: entry time and duration in cycle seconds, and what entered it."""
+
+    state: str
+    entered_s: float
+    duration_s: float | None
+    trigger: str
+
+
+@dataclass
+class Audit:
+    """The audit of one run log (see :func:`audit_log`)."""
+
+    file: str
+    run_id: str
+    recipe: str
+    seed: str
+    complete: bool
+    outcome: str  # success | failed | interrupted
+    cause: str
+    final_state: str
+    states: list[StateSpan] = field(default_factory=list)
+    retouches: int = 0
+    estimate: dict[str, Any] | None = None
+    max_force_n: float | None = None
+    force_limit_n: float | None = None
+    min_confidence: float | None = None
+    wrench_samples: int = 0
+
+    def as_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.outcome == "success" else 1
+
+
+def _recipe_limits(log: RunLog) -> dict[str, Any]:
+    try:
+        recipe = yaml.safe_load(log.attachments.get("recipe.yaml", b"") or b"{}") or {}
+        return dict(recipe.get("process", {}))
+    except yaml.YAMLError:
+        return {}
+
+
+def cause_sentence(a: Audit) -> str:
+    """One plain sentence: the state, what went wrong, and the evidence around it."""
+    if a.outcome == "success":
+        return "inserted"
+    parts = [a.cause or f"failed in {a.final_state}"]
+    if a.outcome == "interrupted":
+        last = a.states[-1] if a.states else None
+        parts = [
+            f"interrupted in {a.final_state}: the log ends"
+            + (
+                f" {last.entered_s:.2f} s into the cycle, after entering {last.state}"
+                if last
+                else ""
+            )
+            + " (the writer was killed or lost power)"
+        ]
+    if a.max_force_n is not None and a.force_limit_n is not None and a.wrench_samples:
+        parts.append(f"peak Fz {a.max_force_n:.1f} N against limit {a.force_limit_n:.1f} N")
+    if a.estimate is not None:
+        est = a.estimate
+        text = f"estimate confidence {est.get('confidence', float('nan')):.2f}"
+        if a.min_confidence is not None:
+            text += f" (recipe minimum {a.min_confidence:.2f})"
+        if est.get("ambiguous"):
+            text += f", ambiguous (margin {est.get('margin', 0):.2f})"
+        if est.get("oracle"):
+            text += ", ORACLE estimator"
+        parts.append(text)
+    if a.retouches:
+        parts.append(f"after {a.retouches} re-touch{'es' if a.retouches > 1 else ''}")
+    return "; ".join(parts)
+
+
+def audit_log(path: str | Path) -> Audit:
+    """Audit one run log; raises :class:`cell.errors.LogError` if it cannot be read."""
+    log = read_log(path, topics=TIMELINE_TOPICS)
+    run = log.run()
+    limits = _recipe_limits(log)
+    states: list[StateSpan] = []
+    for m in log.topic("/cell/state"):
+        rec = m.json()
+        if states:
+            states[-1].duration_s = rec["stamp_s"] - states[-1].entered_s
+        states.append(StateSpan(rec["dest"], rec["stamp_s"], None, rec["trigger"]))
+    outcome_msgs = log.topic("/cell/outcome")
+    outcome = outcome_msgs[-1].json() if outcome_msgs else None
+    wrench = [m.json() for m in log.topic("/robot/wrench")]
+    estimates = [m.json() for m in log.topic("/cell/estimate")]
+    final_state = states[-1].state if states else "idle"
+    if outcome is not None and states and states[-1].duration_s is None:
+        last_stamp = max(m.log_time_ns for m in log.messages) - min(
+            m.log_time_ns for m in log.messages
+        )
+        states[-1].duration_s = 0.0 if states[-1].state in ("done", "aborted") else last_stamp / 1e9
+    a = Audit(
+        file=str(path),
+        run_id=run.get("run_id", Path(path).stem),
+        recipe=run.get("recipe", "?"),
+        seed=run.get("seed", "?"),
+        complete=log.complete,
+        outcome=outcome["outcome"] if outcome else "interrupted",
+        cause=outcome.get("cause", "") if outcome else "",
+        final_state=final_state,
+        states=states,
+        retouches=sum(s.trigger == "retouch" for s in states),
+        estimate=estimates[-1] if estimates else None,
+        max_force_n=max((w["fz"] for w in wrench), default=None),
+        force_limit_n=limits.get("force_limit_n"),
+        min_confidence=limits.get("min_confidence"),
+        wrench_samples=len(wrench),
+    )
+    if outcome is None and not log.complete:
+        a.outcome = "interrupted"
+    a.cause = cause_sentence(a)
+    return a

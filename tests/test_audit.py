@@ -1,0 +1,192 @@
+"""Audit, index, repair: logs answer what happened, survive damage, and detect tampering."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from cell import logindex
+from cell.audit import audit_log
+from cell.errors import LogError
+from cell.logread import read_log
+from cell.logrepair import repair
+from cell.runner import Runner
+from tests.conftest import CONNECTORS, ROOT, SIM_CELL
+from tests.helpers import recipe_copy
+
+
+def cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "cell.cli", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.fixture(scope="module")
+def log_dir(tmp_path_factory):
+    """Three indexed runs: two successes and one failed (low confidence after re-touches)."""
+    base = tmp_path_factory.mktemp("runs")
+    logs = base / "logs"
+    runner = Runner(CONNECTORS / "lightning.yaml", SIM_CELL, seed=2, log_dir=logs)
+    ok = [runner.run_cycle(i) for i in range(2)]
+    bad_recipe = recipe_copy(base, "usb_c", min_confidence=0.99, retouch_retries=1)
+    failed = Runner(bad_recipe, SIM_CELL, seed=2, log_dir=logs).run_cycle(0)
+    assert [r.outcome for r in ok] == ["success", "success"] and failed.outcome == "failed"
+    return logs, ok, failed
+
+
+def test_audit_of_a_success_has_the_whole_timeline(log_dir):
+    _, ok, _ = log_dir
+    a = audit_log(ok[0].log)
+    assert a.outcome == "success" and a.complete and a.exit_code == 0
+    assert [s.state for s in a.states] == [
+        "grasp_from_jig",
+        "approach",
+        "touch",
+        "estimate",
+        "pre_insert",
+        "stiffness_insert",
+        "done",
+    ]
+    assert all(s.duration_s is not None and s.duration_s >= 0 for s in a.states)
+    assert a.estimate["confidence"] == pytest.approx(ok[0].estimate["confidence"])
+    assert a.max_force_n <= a.force_limit_n == 15.0
+
+
+def test_audit_of_a_failure_names_state_and_evidence(log_dir):
+    _, _, failed = log_dir
+    a = audit_log(failed.log)
+    assert a.outcome == "failed" and a.exit_code == 1 and a.retouches == 1
+    assert a.cause.startswith("estimate: confidence")
+    assert "recipe minimum 0.99" in a.cause and "after 1 re-touch" in a.cause
+
+
+def test_audit_cli_json_and_exit_codes(log_dir):
+    _, ok, failed = log_dir
+    good = cli("audit", ok[1].log, "--json")
+    assert good.returncode == 0 and json.loads(good.stdout)["outcome"] == "success"
+    bad = cli("audit", failed.log)
+    assert bad.returncode == 1 and "cause: estimate:" in bad.stdout
+
+
+def test_timeline_does_not_decompress_image_chunks(log_dir):
+    _, ok, _ = log_dir
+    log = read_log(ok[0].log, topics=["/cell/state"])
+    assert {m.topic for m in log.messages} == {"/cell/state"}
+
+
+@pytest.mark.parametrize("damage", ["zero", "not_mcap", "flip", "truncate_magic"])
+def test_corrupt_logs_get_one_line_and_exit_2(log_dir, tmp_path, damage):
+    _, ok, _ = log_dir
+    target = tmp_path / "damaged.mcap"
+    data = bytearray(open(ok[0].log, "rb").read())
+    if damage == "zero":
+        data = bytearray()
+    elif damage == "not_mcap":
+        data = bytearray(b"name: usb_c\n" * 50)
+    elif damage == "flip":
+        mid = len(data) // 2
+        data[mid : mid + 64] = bytes(b ^ 0xFF for b in data[mid : mid + 64])
+    elif damage == "truncate_magic":
+        data = data[:6]
+    target.write_bytes(bytes(data))
+    proc = cli("audit", target)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "damaged.mcap" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_truncated_log_is_audited_as_interrupted_and_repaired(log_dir, tmp_path):
+    _, ok, _ = log_dir
+    data = open(ok[0].log, "rb").read()
+    part = tmp_path / "cut.mcap.part"
+    part.write_bytes(data[: int(len(data) * 0.7)])
+    a = audit_log(part)
+    assert not a.complete and a.outcome == "interrupted" and a.exit_code == 1
+    assert a.cause.startswith(f"interrupted in {a.final_state}")
+    assert len(a.states) >= 2
+    fixed, torn = repair(part)
+    assert fixed.name == "cut.mcap" and not part.exists() and torn
+    again = read_log(fixed)
+    assert again.complete and "repair" in again.metadata
+    assert audit_log(fixed).final_state == a.final_state
+
+
+def test_index_lists_every_run_and_verifies(log_dir):
+    logs, ok, failed = log_dir
+    assert logindex.verify(logs) == []
+    rows = logindex.read(logs)
+    assert [r["file"] for r in rows] == [r.log.rsplit("/", 1)[1] for r in [*ok, failed]]
+    proc = cli("logs", "ls", "--log-dir", logs, "--failed")
+    assert proc.returncode == 0 and proc.stdout.count("\n") == 1 and "usb_c" in proc.stdout
+    stats = cli("logs", "stats", "--log-dir", logs)
+    assert "lightning" in stats.stdout and "100.0 %" in stats.stdout
+
+
+@pytest.mark.parametrize(
+    "tamper,expect",
+    [
+        ("edit_line", "edited"),
+        ("delete_line", "chain broken"),
+        ("insert_line", "chain broken"),
+        ("edit_file", "was modified"),
+        ("delete_file", "missing"),
+        ("add_file", "not in the index"),
+    ],
+)
+def test_verify_detects_tampering(log_dir, tmp_path, tamper, expect):
+    logs, _, _ = log_dir
+    copy = tmp_path / "logs"
+    shutil.copytree(logs, copy)
+    index = copy / logindex.INDEX_NAME
+    lines = index.read_text().splitlines(keepends=True)
+    first = json.loads(lines[0])
+    if tamper == "edit_line":
+        lines[1] = lines[1].replace('"success"', '"failed"')
+    elif tamper == "delete_line":
+        del lines[1]
+    elif tamper == "insert_line":
+        lines.insert(1, lines[0])
+    if tamper in ("edit_line", "delete_line", "insert_line"):
+        index.write_text("".join(lines))
+    elif tamper == "edit_file":
+        path = copy / first["file"]
+        data = bytearray(path.read_bytes())
+        data[100] ^= 1
+        path.write_bytes(bytes(data))
+    elif tamper == "delete_file":
+        (copy / first["file"]).unlink()
+    elif tamper == "add_file":
+        shutil.copy(copy / first["file"], copy / "stranger.mcap")
+    problems = [str(p) for p in logindex.verify(copy)]
+    assert any(expect in p for p in problems), problems
+    proc = cli("logs", "verify", "--log-dir", copy)
+    assert proc.returncode == 2
+
+
+def test_audit_flags_a_log_whose_hash_differs_from_the_index(log_dir, tmp_path):
+    logs, ok, _ = log_dir
+    copy = tmp_path / "logs"
+    shutil.copytree(logs, copy)
+    name = ok[0].log.rsplit("/", 1)[1]
+    path = copy / name
+    data = bytearray(path.read_bytes())
+    # change a byte inside the attachment text (CRC-free content) so the file still parses
+    at = data.find(b"usb_c") if b"usb_c" in data else data.find(b"lightning")
+    data[at] = ord("L")
+    path.write_bytes(bytes(data))
+    proc = cli("audit", path)
+    assert proc.returncode == 2
+    assert "tampered" in proc.stderr or "corrupt" in proc.stderr
+
+
+def test_read_log_raises_log_error_for_missing_file(tmp_path):
+    with pytest.raises(LogError, match="cannot read"):
+        read_log(tmp_path / "nope.mcap")
