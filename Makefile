@@ -16,11 +16,17 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/cell run usb_c --cycles 20 --seed 0 || echo "some cycles failed: see the summary above and the logs in logs/"
 
-test: $(STAMP)
+# The report test drives a real headless browser: Debian's chromium (installed when root).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
+	  echo "chromium not installed: the browser test will be skipped"
+
+test: $(STAMP) browser
 	$(BIN)/ruff check cell plugins tests
 	$(BIN)/python -m pytest
 
 diagram: $(STAMP)
 	$(BIN)/cell machine --diagram --output docs/state-machine.mmd
 
-.PHONY: install demo test diagram
+.PHONY: install demo test diagram browser

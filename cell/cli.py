@@ -326,6 +326,7 @@ app.add_typer(logs_app, name="logs")
 def audit(
     log: Path = typer.Argument(..., help="a run log (.mcap, or an interrupted .mcap.part)"),
     json_out: bool = typer.Option(False, "--json", help="print the audit as one JSON document"),
+    report: Path | None = typer.Option(None, help="also write an HTML report and PNGs here"),
 ) -> None:
     """What happened in a cycle and why.
 
@@ -340,6 +341,11 @@ def audit(
         entry = logindex.entry_for(log)
         if entry is not None and entry.get("sha256") != logindex.file_sha256(log):
             raise LogError(f"{log}: tampered: its SHA-256 differs from the index entry")
+        if report is not None:
+            from cell.report import write_report
+
+            html_path = write_report(log, report)
+            err.print(f"report: {html_path}", highlight=False)
     except LogError as exc:
         _fail(str(exc))
     if json_out:
@@ -460,6 +466,77 @@ def logs_repair(
             },
         )
         out.print(f"repaired {p} -> {fixed} ({before.cause})", highlight=False)
+    raise typer.Exit(2 if bad else 0)
+
+
+@app.command()
+def replay(
+    paths: list[Path] = typer.Argument(..., help="run logs, or folders of them"),
+    estimator: str | None = typer.Option(None, help="estimator plugin to replay with"),
+    recipe: Path | None = typer.Option(None, help="recipe file instead of the logged one"),
+    cell: Path | None = typer.Option(None, help="cell config instead of the logged one"),
+    failed: bool = typer.Option(False, "--failed", help="in folders, only failed runs"),
+) -> None:
+    """Re-run estimation (and the simulated insertion) on logged frames; before/after table."""
+    from cell import logindex
+    from cell.replay import replay_log
+
+    files: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            entries = logindex.read(p)
+            names = [e["file"] for e in entries if not failed or e.get("outcome") != "success"]
+            if not entries:  # no index: every finished log in the folder
+                names = sorted(f.name for f in p.glob("*.mcap"))
+            files += [p / n for n in names]
+        else:
+            files.append(p)
+    if not files:
+        _fail("no run logs to replay")
+    t = Table(
+        "log",
+        "logged estimate",
+        "replayed",
+        "same",
+        "error before",
+        "error after",
+        "outcome before",
+        "outcome after",
+        title=f"replay ({estimator or 'logged estimator'})",
+    )
+    bad = 0
+
+    def fmt(est):
+        if not est:
+            return "-"
+        p = est["T_sp_sh"]
+        return (
+            f"{p['x_mm']:.3f}, {p['y_mm']:.3f} mm, {p['theta_deg']:.2f}° ({est['confidence']:.2f})"
+        )
+
+    def err_txt(e):
+        return "-" if e is None else f"{e[0]:.3f} mm {e[1]:.2f}°"
+
+    for f in files:
+        try:
+            r = replay_log(f, estimator, recipe, cell)
+        except CellError as exc:
+            bad += 1
+            err.print(str(exc), highlight=False, markup=False)
+            continue
+        t.add_row(
+            f.name,
+            fmt(r.logged),
+            fmt(r.replayed),
+            "yes" if r.identical else "no",
+            err_txt(r.logged_error),
+            err_txt(r.replayed_error),
+            r.logged_outcome,
+            r.replayed_outcome or "-",
+        )
+        if r.note:
+            err.print(f"{f.name}: {r.note}", highlight=False, markup=False)
+    out.print(t)
     raise typer.Exit(2 if bad else 0)
 
 

@@ -227,6 +227,10 @@ class RunLogger(Plugin):
     def event(self, stamp_s: float, level: str, message: str) -> None: ...
 
     @abc.abstractmethod
+    def data(self, stamp_s: float, topic: str, obj: dict[str, Any]) -> None:
+        """A JSON record on ``/cell/frames`` or ``/sim/truth``."""
+
+    @abc.abstractmethod
     def outcome(self, stamp_s: float, outcome: dict[str, Any]) -> None: ...
 
     @abc.abstractmethod

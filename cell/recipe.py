@@ -333,6 +333,18 @@ def _load_model(path: str | Path, model: type[StrictModel]) -> Any:
         raise RecipeError(_format_errors(path, exc)) from None
 
 
+def from_text(text: bytes | str, source: str, model: type[StrictModel]) -> Any:
+    """Validate YAML text (e.g. a run log's attachment); errors name ``source``."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise RecipeError(f"{source}: not valid YAML: {exc}") from exc
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise RecipeError(_format_errors(Path(source), exc)) from None
+
+
 def load_recipe(path: str | Path) -> ConnectorRecipe:
     """Load and validate a connector recipe; raises :class:`RecipeError`."""
     return _load_model(path, ConnectorRecipe)

@@ -174,6 +174,7 @@ class Cycle:
         self.p.logger.estimate(
             self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False)
         )
+        self._log_frames_and_truth()
         proc = self.recipe.process
         if est.confidence >= proc.min_confidence and not est.ambiguous:
             return "confident"
@@ -188,12 +189,38 @@ class Cycle:
             return "retouch"
         raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
 
+    def _log_frames_and_truth(self) -> None:
+        """The measured frames the estimate is composed with, and (simulation only) the truth."""
+        f = self.frames
+        T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
+        T_p_ee = f.T_p_ee.to_se2()
+        self.p.logger.data(
+            self.now(),
+            "/cell/frames",
+            {
+                "T_w_sh": self._T_w_sh.as_dict(),
+                "T_sp_p": T_sp_p.as_dict(),
+                "T_p_ee": T_p_ee.as_dict(),
+            },
+        )
+        r = self.record
+        if self.world is not None and r.peg.truth is not None and r.hole.truth is not None:
+            true_map = r.hole.truth.T_s_part @ r.peg.truth.T_s_part.inverse()
+            self.p.logger.data(
+                self.now(),
+                "/sim/truth",
+                {  # SIMULATION GROUND TRUTH
+                    "T_w_hole": self.world.T_w_hole.as_dict(),
+                    "T_ee_p": (self.world.peg_in_gripper or SE2()).as_dict(),
+                    "T_sp_sh_true": true_map.as_dict(),
+                },
+            )
+
     def _pre_insert(self) -> None:
         f = self.frames
         T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
-        T_w_h, T_w_ee = ee_target(
-            self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, f.T_p_ee.to_se2()
-        )
+        T_p_ee = f.T_p_ee.to_se2()
+        T_w_h, T_w_ee = ee_target(self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, T_p_ee)
         self.T_w_h_estimate = T_w_h
         self.p.robot.move_to(T_w_ee, self.recipe.process.approach_height_mm)
         self.p.robot.move_to(T_w_ee, 0.5)

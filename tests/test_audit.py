@@ -190,3 +190,60 @@ def test_audit_flags_a_log_whose_hash_differs_from_the_index(log_dir, tmp_path):
 def test_read_log_raises_log_error_for_missing_file(tmp_path):
     with pytest.raises(LogError, match="cannot read"):
         read_log(tmp_path / "nope.mcap")
+
+
+def test_replay_reproduces_the_logged_estimate_exactly(log_dir):
+    from cell.replay import replay_log
+
+    _, ok, _ = log_dir
+    r = replay_log(ok[0].log)
+    assert r.identical and r.replayed_outcome == "success"
+    assert r.replayed_error == pytest.approx(r.logged_error)
+
+
+def test_replay_failed_runs_with_another_estimator_prints_before_and_after(log_dir):
+    logs, _, failed = log_dir
+    proc = cli("replay", logs, "--failed", "--estimator", "oracle")
+    assert proc.returncode == 0, proc.stderr
+    name = failed.log.rsplit("/", 1)[1]
+    assert name in proc.stdout and proc.stdout.count(".mcap") == 1
+    assert "0.000 mm 0.00°" in proc.stdout  # the oracle's error after
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def test_report_renders_in_a_real_browser_with_every_figure(log_dir, tmp_path):
+    from cell.report import write_report
+
+    _, _, failed = log_dir
+    page = write_report(failed.log, tmp_path / "report")
+    pngs = sorted(p.name for p in (tmp_path / "report").glob("*.png"))
+    assert {"tactile.png", "height_maps.png", "registration.png", "timeline.png"} <= set(pngs)
+    text = page.read_text()
+    assert "estimate: confidence" in text and text.count("data:image/png;base64,") == len(pngs)
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("chromium is not installed (make test installs Debian's chromium)")
+    proc = subprocess.run(
+        [
+            browser,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=5000",
+            "--dump-dom",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert f'data-figures-loaded="{len(pngs)}/{len(pngs)}"' in proc.stdout

@@ -150,6 +150,15 @@ class McapRunLogger(RunLogger):
         )
         _stamp(msg.timestamp, self.start_ns / 1e9 + stamp_s)
         self._write(topic, stamp_s, msg.SerializeToString())
+        self._json(
+            "/tactile/info",
+            stamp_s,
+            {
+                "kind": frame.kind or "background",
+                "mm_per_pixel": frame.mm_per_pixel,
+                "stamp_s": stamp_s,
+            },
+        )
 
     def _cloud(self, topic: str, stamp_s: float, points: np.ndarray, frame_id: str) -> None:
         pts = np.asarray(points, np.float32).reshape(-1, 2)
@@ -209,6 +218,11 @@ class McapRunLogger(RunLogger):
                 "tz": wrench.tz,
             },
         )
+
+    def data(self, stamp_s: float, topic: str, obj: dict[str, Any]) -> None:
+        if topic not in ("/cell/frames", "/sim/truth"):
+            raise LogError(f"no JSON channel {topic!r} in the run log schema")
+        self._json(topic, stamp_s, obj)
 
     def outcome(self, stamp_s, outcome: dict[str, Any]) -> None:
         self._json("/cell/outcome", stamp_s, outcome)

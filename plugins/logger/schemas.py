@@ -59,12 +59,46 @@ OUTCOME_SCHEMA = {
     },
 }
 
+FRAMES_SCHEMA = {
+    "title": "touch2insert.CycleFrames",
+    "type": "object",
+    "description": "measured frames of the cycle (mm, degrees): sensor at the hole touch, "
+    "peg in the sensor at the peg touch, end effector in the peg frame",
+    "properties": {
+        k: {"type": "object", "properties": POSE_PROPS} for k in ("T_w_sh", "T_sp_p", "T_p_ee")
+    },
+}
+
+SIM_TRUTH_SCHEMA = {
+    "title": "touch2insert.SimTruth",
+    "type": "object",
+    "description": "SIMULATION GROUND TRUTH (never available on a real cell)",
+    "properties": {
+        k: {"type": "object", "properties": POSE_PROPS}
+        for k in ("T_w_hole", "T_ee_p", "T_sp_sh_true")
+    },
+}
+
+TACTILE_INFO_SCHEMA = {
+    "title": "touch2insert.TactileInfo",
+    "type": "object",
+    "description": "scale and kind of the tactile image logged at the same time",
+    "properties": {
+        "kind": {"type": "string"},
+        "mm_per_pixel": {"type": "number"},
+        "stamp_s": {"type": "number"},
+    },
+}
+
 #: topic → (schema name or JSON schema dict)
 TOPICS = {
     "/cell/state": STATE_SCHEMA,
     "/cell/estimate": ESTIMATE_SCHEMA,
     "/cell/outcome": OUTCOME_SCHEMA,
     "/robot/wrench": WRENCH_SCHEMA,
+    "/cell/frames": FRAMES_SCHEMA,
+    "/sim/truth": SIM_TRUTH_SCHEMA,
+    "/tactile/info": TACTILE_INFO_SCHEMA,
     "/cell/log": "foxglove.Log",
     "/tactile/peg": "foxglove.RawImage",
     "/tactile/hole": "foxglove.RawImage",

@@ -43,11 +43,7 @@ class SimRobot(Robot):
         self.rate_hz = float(params.get("wrench_rate_hz", 250.0))
         self.speed_mm_s = float(params.get("speed_mm_s", 250.0))
         self.grasp_tolerance_mm = float(params.get("grasp_tolerance_mm", 1.0))
-        self.contact = ContactParams(
-            friction=float(params.get("friction_coefficient", 0.3)),
-            tilt_stiffness_nmm_per_rad=float(params.get("tilt_stiffness_nmm_per_rad", 5000.0)),
-            compliance_center_mm=float(params.get("compliance_center_mm", 15.0)),
-        )
+        self.contact = self.contact_params(params)
         self.rng = np.random.default_rng([context.seed, 2])
         self._holding = False
         self._wrench = Wrench(0.0, 0.0, 0.0, 0.0)
@@ -112,6 +108,20 @@ class SimRobot(Robot):
 
     def stop(self) -> None:
         self._wrench = Wrench(self.world.clock_s, 0.0, 0.0, 0.0)
+
+    @staticmethod
+    def contact_params(params: dict[str, Any]) -> ContactParams:
+        """The contact model's parameters from this plugin's params."""
+        return ContactParams(
+            friction=float(params.get("friction_coefficient", 0.3)),
+            tilt_stiffness_nmm_per_rad=float(params.get("tilt_stiffness_nmm_per_rad", 5000.0)),
+            compliance_center_mm=float(params.get("compliance_center_mm", 15.0)),
+        )
+
+    @classmethod
+    def insertion_at(cls, recipe, T_h_p: SE2, params: dict[str, Any]):
+        """SIMULATION ONLY: the contact model's outcome for a peg at ``T_h_p`` (for replay)."""
+        return simulate_insertion(recipe, T_h_p, cls.contact_params(params))
 
     def stiffness_insert(self, recipe) -> InsertionResult:
         """Lower the held peg from the pre-insert pose; truth decides the contact."""

@@ -1,0 +1,180 @@
+"""Re-run estimation (and, in simulation, the insertion) on a run log's tactile frames.
+
+With the same software and estimator the logged estimate is reproduced exactly (the frames
+are stored losslessly). With another estimator, recipe or cell the two are put side by
+side. The simulated insertion is replayed through the robot plugin's contact model at the
+pose the new estimate would have commanded (without the robot's repeatability noise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap_protobuf.decoder import DecoderFactory
+
+from cell import registry
+from cell.contracts import PluginContext, SimTruth, TactileFrame
+from cell.errors import LogError
+from cell.geometry import SE2, ee_target, pose_error
+from cell.logread import RunLog, read_log
+from cell.recipe import CellConfig, ConnectorRecipe, from_text, load_cell, load_recipe
+
+
+@dataclass
+class ReplayResult:
+    """Logged versus replayed estimate (and outcome, in simulation) of one log."""
+
+    file: str
+    estimator: str
+    logged: dict[str, Any] | None
+    replayed: dict[str, Any] | None
+    identical: bool
+    logged_outcome: str
+    replayed_outcome: str | None
+    logged_error: tuple[float, float] | None
+    replayed_error: tuple[float, float] | None
+    note: str = ""
+
+
+def _pose(d: dict[str, float]) -> SE2:
+    return SE2(d["x_mm"], d["y_mm"], d["theta_deg"])
+
+
+def logged_frames(log: RunLog) -> dict[str, TactileFrame]:
+    """The last peg, hole and background frames of a log, with their logged scale."""
+    decode = DecoderFactory()
+    scales = {m.json()["kind"]: m.json()["mm_per_pixel"] for m in log.topic("/tactile/info")}
+    out = {}
+    for kind, topic in (
+        ("peg", "/tactile/peg"),
+        ("hole", "/tactile/hole"),
+        ("background", "/tactile/background"),
+    ):
+        msgs = log.topic(topic)
+        if not msgs:
+            continue
+        m = msgs[-1]
+        schema = next(s for s in log.schemas.values() if s.name == m.schema)
+        img = decode.decoder_for("protobuf", schema)(m.data)
+        pixels = np.frombuffer(img.data, np.uint8).reshape(img.height, img.width, 3).copy()
+        if kind not in scales:
+            raise LogError(f"{log.path}: no scale logged for the {kind} frame")
+        out[kind] = TactileFrame(
+            pixels, scales[kind], m.log_time_ns / 1e9, None if kind == "background" else kind
+        )
+    return out
+
+
+def replay_log(
+    path: str | Path,
+    estimator: str | None = None,
+    recipe_file: Path | None = None,
+    cell_file: Path | None = None,
+) -> ReplayResult:
+    """Replay one log; see the module docstring."""
+    log = read_log(path)
+    recipe: ConnectorRecipe = (
+        load_recipe(recipe_file)
+        if recipe_file
+        else from_text(
+            log.attachments.get("recipe.yaml", b""), f"{path}#recipe.yaml", ConnectorRecipe
+        )
+    )
+    cell: CellConfig = (
+        load_cell(cell_file)
+        if cell_file
+        else from_text(log.attachments.get("cell.yaml", b""), f"{path}#cell.yaml", CellConfig)
+    )
+    frames = logged_frames(log)
+    estimates = [m.json() for m in log.topic("/cell/estimate")]
+    outcome_msgs = log.topic("/cell/outcome")
+    logged_outcome = outcome_msgs[-1].json()["outcome"] if outcome_msgs else "interrupted"
+    truth_msgs = log.topic("/sim/truth")
+    truth = truth_msgs[-1].json() if truth_msgs else None
+    logged = estimates[-1] if estimates else None
+    name = estimator or cell.estimator.plugin
+    if "peg" not in frames or "hole" not in frames:
+        return ReplayResult(
+            str(path),
+            name,
+            logged,
+            None,
+            False,
+            logged_outcome,
+            None,
+            None,
+            None,
+            "the log has no peg and hole frames to replay",
+        )
+    if truth is not None:  # SIMULATION GROUND TRUTH, so the oracle can be replayed too
+        empty = np.zeros((0, 0))
+        frames["peg"].truth = SimTruth(empty, empty, empty, empty, SE2())
+        frames["hole"].truth = SimTruth(empty, empty, empty, empty, _pose(truth["T_sp_sh_true"]))
+    params = cell.estimator.params if name == cell.estimator.plugin else {}
+    seed = int(log.run().get("seed", "0") or 0)
+    est_plugin = registry.load("estimator", name)(dict(params), PluginContext(recipe, seed, None))
+    note = ""
+    try:
+        new = est_plugin.estimate(frames["peg"], frames["hole"], frames.get("background"))
+    except Exception as exc:
+        return ReplayResult(
+            str(path),
+            name,
+            logged,
+            None,
+            False,
+            logged_outcome,
+            "failed",
+            None,
+            None,
+            f"replayed estimate failed: {exc}",
+        )
+    replayed = {
+        "T_sp_sh": new.T_sp_sh.as_dict(),
+        "confidence": new.confidence,
+        "margin": new.margin,
+        "ambiguous": new.ambiguous,
+        "method": new.method,
+    }
+    identical = logged is not None and all(
+        abs(logged["T_sp_sh"][k] - replayed["T_sp_sh"][k]) < 1e-9
+        for k in ("x_mm", "y_mm", "theta_deg")
+    )
+    logged_err = replayed_err = None
+    replayed_outcome = None
+    if truth is not None:
+        T_true = _pose(truth["T_sp_sh_true"])
+        if logged is not None:
+            logged_err = pose_error(_pose(logged["T_sp_sh"]), T_true, recipe.symmetry_deg)
+        replayed_err = pose_error(new.T_sp_sh, T_true, recipe.symmetry_deg)
+        frames_msgs = log.topic("/cell/frames")
+        robot_cls = registry.load("robot", cell.robot.plugin)
+        if frames_msgs and hasattr(robot_cls, "insertion_at"):
+            fr = frames_msgs[-1].json()
+            _, T_w_ee = ee_target(
+                _pose(fr["T_w_sh"]), new.T_sp_sh, _pose(fr["T_sp_p"]), _pose(fr["T_p_ee"])
+            )
+            T_h_p = _pose(truth["T_w_hole"]).inverse() @ T_w_ee @ _pose(truth["T_ee_p"])
+            out = robot_cls.insertion_at(recipe, T_h_p, cell.robot.params)
+            replayed_outcome = "success" if out.success else f"failed: {out.cause}"
+            if new.confidence < recipe.process.min_confidence or new.ambiguous:
+                replayed_outcome = "re-touch (low confidence or ambiguous)"
+                note = (
+                    "the replayed estimate would have re-touched; the frames of that "
+                    "re-touch do not exist in the log"
+                )
+    return ReplayResult(
+        str(path),
+        name,
+        logged,
+        replayed,
+        identical,
+        logged_outcome,
+        replayed_outcome,
+        logged_err,
+        replayed_err,
+        note,
+    )
