@@ -13,6 +13,8 @@ releases. Every transition is logged before the next state's work begins.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +25,9 @@ from cell.contracts import Estimate, InsertionResult, RunLogger, TactileFrame
 from cell.errors import CellError, CycleTimeout, EmergencyStop, EstimationError
 from cell.geometry import SE2, ee_target
 from cell.recipe import CellConfig, ConnectorRecipe
+
+#: ``TOUCH2INSERT_TRACE_STATES=1`` prints every state entered to stderr, once it is logged.
+TRACE_STATES = os.environ.get("TOUCH2INSERT_TRACE_STATES") == "1"
 
 WORK_STATES = ["grasp_from_jig", "approach", "touch", "estimate", "pre_insert", "stiffness_insert"]
 STATES = ["idle", *WORK_STATES, "done", "safe", "aborted"]
@@ -113,6 +118,8 @@ class Cycle:
         source = event.transition.source
         self.record.state_times.append((self.state, self.now()))
         self.p.logger.state(self.now(), source, self.state, event.event.name)
+        if TRACE_STATES:  # after the transition is durable in the log (crash tests read this)
+            print(f"state: {self.state}", file=sys.stderr, flush=True)
 
     def _log_pose(self) -> None:
         pose, z = self.p.robot.pose()
