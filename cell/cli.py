@@ -46,6 +46,9 @@ def run(
     estimator: str | None = typer.Option(None, help="estimator plugin name (overrides the cell's)"),
     log_dir: Path = typer.Option(Path("logs"), help="folder for the per-cycle MCAP logs"),
     json_lines: bool = typer.Option(False, "--json", help="print one JSON object per cycle"),
+    live: bool = typer.Option(False, "--live", help="also stream to the Foxglove app (WebSocket)"),
+    live_host: str = typer.Option("127.0.0.1", help="live view address"),
+    live_port: int = typer.Option(8765, help="live view port (0 picks a free one)"),
 ) -> None:
     """Run insertion cycles; one line per cycle, then a summary. Exit 1 if any cycle failed."""
     from cell.runner import Runner, resolve_recipe, summarize
@@ -67,6 +70,7 @@ def run(
             estimator,
             log_dir,
             estop_requested=lambda: stop["requested"],
+            live=(live_host, live_port) if live else None,
         )
     except CellError as exc:
         _fail(str(exc))
@@ -316,6 +320,42 @@ def bench_estimation(
             f"{r['estimate_s_p95']:.3f}",
         )
     out.print(t)
+
+
+@bench_app.command("logs")
+def bench_logs(
+    runs: int = typer.Option(1000, min=1, help="generated runs in the index"),
+    repeats: int = typer.Option(5, min=1, help="timed repetitions per query"),
+    seed: int = typer.Option(0),
+) -> None:
+    """Time `cell logs ls` (a fresh process each time) over a generated index."""
+    import statistics
+    import tempfile
+
+    from cell.bench import generate_index, time_command
+
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        generate_index(d, runs, seed)
+        base = [sys.executable, "-m", "cell.cli", "logs", "ls", "--log-dir", str(d)]
+        t = Table(
+            "query",
+            "runs",
+            "median (s)",
+            "max (s)",
+            title=f"cell logs ls over {runs} generated runs, {repeats} repeats",
+        )
+        for label, extra in (
+            ("ls", []),
+            ("ls --failed", ["--failed"]),
+            (
+                "ls --recipe usb_c --since 2026-01-05",
+                ["--recipe", "usb_c", "--since", "2026-01-05"],
+            ),
+        ):
+            times = time_command(base + extra, repeats)
+            t.add_row(label, str(runs), f"{statistics.median(times):.3f}", f"{max(times):.3f}")
+        out.print(t)
 
 
 logs_app = typer.Typer(help="List, summarise, verify and repair run logs.", no_args_is_help=True)

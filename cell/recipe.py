@@ -177,12 +177,6 @@ class Process(StrictModel):
     retouch_offset_mm: NonNegativeMm = 0.5
     min_confidence: Annotated[float, Field(ge=0, le=1)] = 0.6
 
-    @model_validator(mode="after")
-    def _forces(self) -> Process:
-        if self.insertion_force_n >= self.force_limit_n:
-            raise ValueError("insertion_force_n must be below force_limit_n")
-        return self
-
 
 class ConnectorRecipe(StrictModel):
     """One connector: peg, hole, symmetry and process (see ``recipes/connectors``)."""

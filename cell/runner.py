@@ -94,7 +94,9 @@ class Runner:
         estimator: str | None = None,
         log_dir: str | Path = "logs",
         estop_requested: Callable[[], bool] = lambda: False,
+        live: tuple[str, int] | None = None,
     ):
+        self.live = live  # (host, port) of a Foxglove live view, or None
         self.recipe_path, self.cell_path = Path(recipe_path), Path(cell_path)
         self.recipe: ConnectorRecipe = load_recipe(self.recipe_path)
         self.cell: CellConfig = load_cell(self.cell_path)
@@ -114,6 +116,7 @@ class Runner:
         self.seed = seed
         self.log_dir = Path(log_dir)
         self.estop_requested = estop_requested
+        self.live = live
         self.world: SimWorld | None = None
         f = self.cell.frames
         if self.cell.simulation is not None:
@@ -168,12 +171,10 @@ class Runner:
         self._new_world_cycle(cycle)
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
         run_id = f"{self.recipe.name}-{stamp}-s{self.seed}-c{cycle:03d}-{uuid.uuid4().hex[:6]}"
-        logger = _instantiate(
-            "logger",
-            self.cell.logger,
-            self.context,
-            {"log_dir": str(self.log_dir), "start_ns": time.time_ns()},
-        )
+        extra: dict[str, Any] = {"log_dir": str(self.log_dir), "start_ns": time.time_ns()}
+        if self.live is not None:
+            extra.update(live_host=self.live[0], live_port=self.live[1])
+        logger = _instantiate("logger", self.cell.logger, self.context, extra)
         attachments = {
             "recipe.yaml": self.recipe_path.read_bytes(),
             "cell.yaml": self.cell_path.read_bytes(),

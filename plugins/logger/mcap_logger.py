@@ -57,10 +57,17 @@ class McapRunLogger(RunLogger):
     """Writes ``<log_dir>/<run_id>.mcap``; ``log_dir`` is set by the runner."""
 
     def __init__(self, params: dict[str, Any], context: PluginContext | None = None):
-        unknown = set(params) - {"log_dir", "start_ns"}
+        unknown = set(params) - {"log_dir", "start_ns", "live_host", "live_port"}
         if unknown:
             raise LogError(f"mcap logger: unknown params {sorted(unknown)}")
         self.log_dir = Path(params.get("log_dir", "logs"))
+        self.live = None
+        if params.get("live_port") is not None:
+            from plugins.logger.live import live_view
+
+            self.live = live_view(
+                str(params.get("live_host", "127.0.0.1")), int(params["live_port"])
+            )
         self.start_ns = int(params.get("start_ns", 0))
         self._writer: Writer | None = None
         self._file: BinaryIO | None = None
@@ -89,15 +96,18 @@ class McapRunLogger(RunLogger):
         schema_ids: dict[str, int] = {}
         for topic, schema in TOPICS.items():
             if isinstance(schema, dict):
-                sid = w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
-                self._channels[topic] = w.register_channel(topic, "json", sid)
+                name, enc, msg_enc = schema["title"], "jsonschema", "json"
+                data = json.dumps(schema).encode()
+                sid = w.register_schema(name, enc, data)
             else:
+                name, enc, msg_enc = schema, "protobuf", "protobuf"
+                data = build_file_descriptor_set(PROTO_CLASSES[schema]).SerializeToString()
                 if schema not in schema_ids:
-                    fds = build_file_descriptor_set(PROTO_CLASSES[schema])
-                    schema_ids[schema] = w.register_schema(
-                        schema, "protobuf", fds.SerializeToString()
-                    )
-                self._channels[topic] = w.register_channel(topic, "protobuf", schema_ids[schema])
+                    schema_ids[schema] = w.register_schema(schema, enc, data)
+                sid = schema_ids[schema]
+            self._channels[topic] = w.register_channel(topic, msg_enc, sid)
+            if self.live is not None:
+                self.live.add_channel(topic, name, enc, data, msg_enc)
         w.add_metadata("run", {k: str(v) for k, v in metadata.items()})
         for name, data in attachments.items():
             w.add_attachment(self.start_ns, self.start_ns, name, "application/yaml", data)
@@ -116,6 +126,8 @@ class McapRunLogger(RunLogger):
         t = self.start_ns + _ns(stamp_s)
         self._writer.add_message(self._channels[topic], t, payload, t, sequence=self._seq)
         self._seq += 1
+        if self.live is not None:
+            self.live.publish(topic, t, payload)
 
     def _json(self, topic: str, stamp_s: float, obj: dict[str, Any]) -> None:
         self._write(topic, stamp_s, json.dumps(obj, default=_plain).encode())
