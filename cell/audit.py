@@ -79,7 +79,12 @@ def cause_sentence(a: Audit) -> str:
             )
             + " (the writer was killed or lost power)"
         ]
-    if a.max_force_n is not None and a.force_limit_n is not None and a.wrench_samples:
+    if (
+        a.max_force_n is not None
+        and a.force_limit_n is not None
+        and a.wrench_samples
+        and "limit" not in parts[0]
+    ):
         parts.append(f"peak Fz {a.max_force_n:.1f} N against limit {a.force_limit_n:.1f} N")
     if a.estimate is not None:
         est = a.estimate

@@ -151,16 +151,27 @@ class Cycle:
         self.p.robot.move_to(over, self.recipe.process.approach_height_mm)
         self._log_pose()
 
+    def _retouch_pose(self) -> SE2:
+        """Where the sensor presses on a re-touch: centred on what the last touch saw of the
+        hole (a hole cut by the view comes fully into it), else offset by
+        ``retouch_offset_mm`` in a square pattern around the nominal pose."""
+        proc, n = self.recipe.process, self.record.retouches
+        est = self.record.estimate
+        if est is not None and len(est.hole_points_mm):
+            cx, cy = est.hole_points_mm.mean(axis=0)
+            return self._T_w_sh @ SE2(float(cx), float(cy), 0.0)
+        ang = math.radians(90.0 * (n - 1))
+        step = proc.retouch_offset_mm
+        return self.frames.T_w_hole_nominal.to_se2() @ SE2(
+            step * math.cos(ang), step * math.sin(ang)
+        )
+
     def _touch(self) -> None:
         f, proc = self.frames, self.recipe.process
-        n = self.record.retouches
-        offset = SE2()
-        if n:
-            ang = math.radians(90.0 * (n - 1))
-            offset = SE2(
-                proc.retouch_offset_mm * math.cos(ang), proc.retouch_offset_mm * math.sin(ang)
-            )
-        sensor_pose = f.T_w_hole_nominal.to_se2() @ offset
+        if self.record.retouches:
+            sensor_pose = self._retouch_pose()
+        else:
+            sensor_pose = f.T_w_hole_nominal.to_se2()
         over = sensor_pose @ f.T_ee_sensor.to_se2().inverse()
         self.p.robot.move_to(over, proc.approach_height_mm)
         self.p.robot.move_to(over, 0.0)
@@ -242,8 +253,8 @@ class Cycle:
         limit = self.recipe.process.force_limit_n
         if not result.success:
             over = (
-                f", Fz {result.max_force_n:.1f} N > limit {limit:.0f} N"
-                if result.max_force_n > limit
+                f", Fz {result.max_force_n:.1f} N > limit {limit:.1f} N"
+                if result.max_force_n > limit and "limit" not in result.cause
                 else ""
             )
             raise CellError(

@@ -226,9 +226,14 @@ def simulate_insertion(
         max_force = max(max_force, f_z)
         profile.append((chamfer_depth + depth, f_z, 0.0))
         if f_z > limit:
+            what = (
+                f"jammed at {depth:.2f} mm depth"
+                if f_z > proc.insertion_force_n + 1e-9
+                else f"force limit at {depth:.2f} mm depth, in the connector's detents"
+            )
             return ContactOutcome(
                 False,
-                f"jammed at {depth:.2f} mm depth: Fz {f_z:.1f} N > limit {limit:.1f} N",
+                f"{what}: Fz {f_z:.1f} N > limit {limit:.1f} N",
                 depth,
                 f_z,
                 profile,
