@@ -1,9 +1,10 @@
 """2-D ICP from many initial rotations (paper Sec. IV-C, Alg. 1).
 
 The peg cloud is rotated about its centroid by each α in ``0, Δα, …, 360 − Δα``, moved onto
-the hole's centroid, and refined by point-to-point ICP (``scipy.spatial.cKDTree``
-correspondences, closed-form SE(2) update). The hypothesis with the highest inlier ratio wins;
-composing the start with the ICP update gives θ̂ = θ* + α* directly.
+the hole's centroid, and refined by point-to-point ICP (closed-form SE(2) update). All starts
+run together in one vectorised solve on grid nearest-neighbour look-ups; the hypothesis with
+the highest inlier ratio wins and is refined with exact ``scipy.spatial.cKDTree``
+correspondences. Composing the start with the ICP update gives θ̂ = θ* + α* directly.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from cell.geometry import SE2, wrap_deg
@@ -75,33 +77,116 @@ def icp_2d(
     return m, rms
 
 
+class GridNearest:
+    """Nearest-neighbour look-up of a 2-D cloud on a fine grid (a distance transform).
+
+    Built once per cloud: every grid cell stores the index of the cloud point nearest to it
+    (``scipy.ndimage.distance_transform_edt`` on the occupied cells), so a query of any number
+    of points, for all ICP starts at once, is one array index. Correspondences are exact to
+    within half a cell; the winning hypothesis is refined with an exact KD-tree afterwards.
+    """
+
+    def __init__(self, points: np.ndarray, cell_mm: float = 0.02, margin_mm: float = 3.0):
+        self.points = points
+        self.cell = cell_mm
+        self.origin = points.min(axis=0) - margin_mm
+        size = np.ceil((points.max(axis=0) + margin_mm - self.origin) / cell_mm).astype(int) + 1
+        ij = np.floor((points - self.origin) / cell_mm).astype(int)
+        owner = np.full((size[1], size[0]), -1, np.int64)
+        owner[ij[:, 1], ij[:, 0]] = np.arange(len(points))
+        _, (ri, ci) = ndimage.distance_transform_edt(owner < 0, return_indices=True)
+        self.index = owner[ri, ci]
+        self.shape = owner.shape
+
+    def query(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (mm) and indices of the nearest cloud points for ``pts`` (..., 2)."""
+        ij = np.floor((pts - self.origin) / self.cell).astype(np.int64)
+        ci = np.clip(ij[..., 0], 0, self.shape[1] - 1)
+        ri = np.clip(ij[..., 1], 0, self.shape[0] - 1)
+        idx = self.index[ri, ci]
+        return np.linalg.norm(pts - self.points[idx], axis=-1), idx
+
+
+def _batched_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rotations (B, 2, 2) and translations (B, 2) mapping src onto dst (B, N, 2)."""
+    cs, cd = src.mean(axis=1, keepdims=True), dst.mean(axis=1, keepdims=True)
+    a, b = src - cs, dst - cd
+    sxx = (a[..., 0] * b[..., 0]).sum(1) + (a[..., 1] * b[..., 1]).sum(1)
+    sxy = (a[..., 0] * b[..., 1]).sum(1) - (a[..., 1] * b[..., 0]).sum(1)
+    ang = np.arctan2(sxy, sxx)
+    c, s = np.cos(ang), np.sin(ang)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    t = cd[:, 0] - (rot @ cs[:, 0, :, None])[:, :, 0]
+    return rot, t
+
+
 def multi_start_icp(
     peg: np.ndarray,
     hole: np.ndarray,
     init_step_deg: float,
     max_iterations: int,
     inlier_mm: float,
+    refine_iterations: int = 30,
+    coarse_points: int = 300,
 ) -> list[Hypothesis]:
-    """Run ICP from every initial rotation; hypotheses sorted best first."""
+    """ICP from every initial rotation, all starts in one vectorised solve; best first.
+
+    Each start rotates the peg by α about its centroid and moves it onto the hole's centroid.
+    The starts iterate together on grid look-ups; the winner (by symmetric inlier ratio) is
+    then refined with exact KD-tree correspondences.
+    """
     if len(peg) < 3 or len(hole) < 3:
         return []
-    tree = cKDTree(hole)
+    hole_nn, peg_nn = GridNearest(hole), GridNearest(peg)
     cp, ch = peg.mean(axis=0), hole.mean(axis=0)
+    coarse = peg[:: max(1, len(peg) // coarse_points)]  # the starts iterate on a subset
+    alphas = np.radians(np.arange(0.0, 360.0, init_step_deg))
+    c, s = np.cos(alphas), np.sin(alphas)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2)
+    t = ch - rot @ cp
+    active = np.arange(len(alphas))
+    for _ in range(max_iterations):
+        r, tt = rot[active], t[active]
+        moved = coarse[None] @ r.transpose(0, 2, 1) + tt[:, None, :]
+        _, idx = hole_nn.query(moved)
+        d_rot, d_t = _batched_rigid(moved, hole[idx])
+        rot[active] = d_rot @ r
+        t[active] = (d_rot @ tt[:, :, None])[:, :, 0] + d_t
+        still = (np.abs(d_t).max(axis=1) > 1e-5) | (np.abs(d_rot[:, 1, 0]) > 1e-6)
+        active = active[still]
+        if len(active) == 0:
+            break
+    moved = peg[None] @ rot.transpose(0, 2, 1) + t[:, None, :]
+    d_ph, _ = hole_nn.query(moved)
+    back = (hole[None] - t[:, None, :]) @ rot  # hole points in the peg frame
+    d_hp, _ = peg_nn.query(back)
+    ratios = 0.5 * ((d_ph < inlier_mm).mean(axis=1) + (d_hp < inlier_mm).mean(axis=1))
+    rms = np.sqrt((d_ph**2).mean(axis=1))
     out = []
-    for alpha in np.arange(0.0, 360.0, init_step_deg):
-        start = (SE2(*ch, 0.0) @ SE2(0.0, 0.0, float(alpha)) @ SE2(*(-cp), 0.0)).as_matrix()
-        m, rms = icp_2d(peg, hole, tree, start, max_iterations)
-        moved = peg @ m[:2, :2].T + m[:2, 2]
-        t = SE2.from_matrix(m)
+    for b in range(len(alphas)):
+        m = np.eye(3)
+        m[:2, :2], m[:2, 2] = rot[b], t[b]
+        tr = SE2.from_matrix(m)
         out.append(
             Hypothesis(
-                SE2(t.x_mm, t.y_mm, wrap_deg(t.theta_deg)),
-                inlier_ratio(moved, hole, tree, inlier_mm),
-                rms,
-                float(alpha),
+                SE2(tr.x_mm, tr.y_mm, wrap_deg(tr.theta_deg)),
+                float(ratios[b]),
+                float(rms[b]),
+                float(np.degrees(alphas[b])),
             )
         )
     out.sort(key=lambda h: (-h.inlier_ratio, h.rms_mm))
+    best = out[0]
+    tree = cKDTree(hole)
+    m, rms_best = icp_2d(peg, hole, tree, best.transform.as_matrix(), refine_iterations, 1e-7)
+    moved = peg @ m[:2, :2].T + m[:2, 2]
+    tr = SE2.from_matrix(m)
+    out[0] = Hypothesis(
+        SE2(tr.x_mm, tr.y_mm, wrap_deg(tr.theta_deg)),
+        inlier_ratio(moved, hole, tree, inlier_mm),
+        rms_best,
+        best.start_deg,
+    )
     return out
 
 
