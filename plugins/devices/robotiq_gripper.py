@@ -1,0 +1,143 @@
+"""Robotiq 2F-85 / 2F-140 adaptive gripper over Modbus RTU (RS-485, 115200 8N1, slave 9).
+
+Registers (Robotiq 2F instruction manual): commands from 1000 — byte 0 action request
+(rACT bit 0, rGTO bit 3, rATR bit 4, rARD bit 5), byte 3 position request rPR (0 open …
+255 closed), byte 4 speed rSP, byte 5 force rFR; status from 2000 — byte 0 gripper status
+(gACT bit 0, gGTO bit 3, gSTA bits 4–5, gOBJ bits 6–7), byte 2 fault gFLT, byte 3 position
+request echo, byte 4 position gPO, byte 5 current gCU. The gripper faults with "no
+communication for 1 s" (gFLT 9) if it is not polled faster than 1 Hz: call :meth:`status`
+at least that often while it holds a part.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
+from plugins.devices.modbus_rtu import ModbusRTU
+
+COMMAND_REGISTER, STATUS_REGISTER = 1000, 2000
+FAULTS = {
+    0x05: "action delayed: activation must complete first",
+    0x07: "the activation bit must be set before any action",
+    0x08: "maximum operating temperature exceeded",
+    0x09: "no communication for at least 1 s",
+    0x0A: "under minimum operating voltage",
+    0x0B: "automatic release in progress",
+    0x0C: "internal fault",
+    0x0D: "activation fault: check that nothing blocks the fingers",
+    0x0E: "overcurrent triggered",
+    0x0F: "automatic release completed",
+}
+
+
+@dataclass(frozen=True)
+class GripperStatus:
+    """Decoded status registers."""
+
+    activated: bool  # gACT
+    moving_requested: bool  # gGTO
+    activation_state: int  # gSTA: 0 reset, 1 activating, 3 activated
+    object_state: int  # gOBJ: 0 moving, 1 contact opening, 2 contact closing, 3 at position
+    fault: int  # gFLT
+    position_request: int
+    position: int
+    current: int
+
+    @classmethod
+    def decode(cls, data: bytes) -> GripperStatus:
+        if len(data) != 6:
+            raise DeviceError(f"gripper status must be 6 bytes, got {len(data)}")
+        s = data[0]
+        return cls(
+            bool(s & 0x01),
+            bool(s & 0x08),
+            (s >> 4) & 0x03,
+            (s >> 6) & 0x03,
+            data[2] & 0x0F,
+            data[3],
+            data[4],
+            data[5],
+        )
+
+    @property
+    def object_detected(self) -> bool:
+        return self.object_state in (1, 2)
+
+    def fault_text(self) -> str:
+        return FAULTS.get(self.fault, f"fault code {self.fault:#x}")
+
+
+def command_bytes(
+    activate: bool, go: bool, position: int = 0, speed: int = 0, force: int = 0
+) -> bytes:
+    """The 6 command bytes for registers 1000–1002."""
+    for name, value in (("position", position), ("speed", speed), ("force", force)):
+        if not 0 <= value <= 255:
+            raise ValueError(f"{name} {value} outside 0–255")
+    action = (0x01 if activate else 0) | (0x08 if go else 0)
+    return bytes([action, 0, 0, position, speed, force])
+
+
+class RobotiqGripper:
+    """Activation, moves with object detection, status decoding and faults."""
+
+    def __init__(self, port: str, slave: int = 9, timeout_s: float = 0.1):
+        self.bus = ModbusRTU(port, 115200, timeout_s)
+        self.slave = slave
+
+    def connect(self) -> None:
+        self.bus.open()
+        self.status()  # answers, or raises DeviceTimeoutError naming the port and slave
+
+    def close(self) -> None:
+        self.bus.close()
+
+    def status(self) -> GripperStatus:
+        st = GripperStatus.decode(self.bus.read_registers(self.slave, STATUS_REGISTER, 3))
+        if st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
+            raise DeviceError(f"gripper fault {st.fault:#x}: {st.fault_text()}")
+        return st
+
+    def activate(self, timeout_s: float = 5.0, poll_s: float = 0.05) -> GripperStatus:
+        self.bus.write_registers(self.slave, COMMAND_REGISTER, command_bytes(False, False))
+        self.bus.write_registers(self.slave, COMMAND_REGISTER, command_bytes(True, False))
+        return self._wait(lambda s: s.activation_state == 3, timeout_s, poll_s, "activation")
+
+    def move(
+        self,
+        position: int,
+        speed: int = 255,
+        force: int = 150,
+        timeout_s: float = 5.0,
+        poll_s: float = 0.05,
+    ) -> GripperStatus:
+        """Move to ``position`` (0 open … 255 closed); returns the status when it stopped."""
+        self.bus.write_registers(
+            self.slave, COMMAND_REGISTER, command_bytes(True, True, position, speed, force)
+        )
+        return self._wait(lambda s: s.object_state != 0, timeout_s, poll_s, "move")
+
+    def grasp(self, speed: int = 255, force: int = 150) -> bool:
+        """Close; True when an object stopped the fingers (gOBJ 2)."""
+        return self.move(255, speed, force).object_state == 2
+
+    def release(self) -> None:
+        self.move(0)
+
+    def check_holding(self) -> None:
+        """Raise :class:`GraspLostError` when a held object is no longer detected."""
+        st = self.status()
+        if st.object_state == 3 and st.position_request == 255:
+            raise GraspLostError(f"gripper: object lost (fingers at {st.position}/255)")
+
+    def _wait(self, done, timeout_s: float, poll_s: float, what: str) -> GripperStatus:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status()
+            if done(st):
+                return st
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(f"gripper: {what} not finished within {timeout_s:.1f} s")
+            time.sleep(poll_s)

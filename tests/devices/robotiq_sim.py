@@ -1,0 +1,128 @@
+"""A Robotiq 2F gripper that answers Modbus RTU byte for byte, on a pty pair.
+
+Its failure modes are switchable: ``silent`` (no answer), ``corrupt`` (bad CRC), ``torn``
+(half a reply), a fault code, an object that slips out, and an unplugged adapter (the pty
+master closed). It answers only its own slave id, as a real RS-485 device does.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import struct
+import threading
+
+from plugins.devices.modbus_rtu import crc16
+
+
+class RobotiqSimulator:
+    def __init__(self, slave: int = 9, object_at: int | None = 120):
+        self.master, self.slave_fd = os.openpty()
+        self.port = os.ttyname(self.slave_fd)
+        self.slave = slave
+        self.object_at = object_at
+        self.command = bytearray(6)
+        self.sta = 0
+        self.obj = 0
+        self.position = 0
+        self.fault = 0
+        self.mode = "ok"
+        self.polls_since_move = 0
+        self.requests: list[bytes] = []
+        self._stop = False
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ behaviour
+    def _status_bytes(self) -> bytes:
+        action = self.command[0]
+        gact, ggto = action & 0x01, action & 0x08
+        s = gact | ggto | (self.sta << 4) | (self.obj << 6)
+        return bytes([s, 0, self.fault, self.command[3], self.position, 10 if self.obj == 2 else 0])
+
+    def _on_write(self, address: int, data: bytes) -> None:
+        if address != 1000:
+            return
+        self.command[: len(data)] = data
+        action = data[0]
+        if not action & 0x01:
+            self.sta, self.obj = 0, 0
+        elif self.sta == 0:
+            self.sta = 1  # activating; done after the next poll
+        if action & 0x08 and self.sta == 3:
+            self.obj, self.polls_since_move = 0, 0
+
+    def _on_poll(self) -> None:
+        if self.sta == 1:
+            self.sta = 3
+            return
+        action = self.command[0]
+        if self.sta == 3 and action & 0x08 and self.obj == 0:
+            self.polls_since_move += 1
+            if self.polls_since_move >= 2:  # moving for two polls, then arrives
+                target = self.command[3]
+                if self.object_at is not None and target > self.object_at:
+                    self.position, self.obj = self.object_at, 2
+                else:
+                    self.position, self.obj = target, 3
+
+    def drop_object(self) -> None:
+        """The part slips out: the fingers close fully."""
+        self.position, self.obj = 255, 3
+
+    def unplug(self) -> None:
+        """Pull the USB–RS-485 adapter: the pty master goes away."""
+        self._stop = True
+        self._thread.join(1.0)  # the fd number must not be reused while the thread runs
+        os.close(self.master)
+        self.master = -1
+
+    # -------------------------------------------------------------------- wire
+    def _reply(self, body: bytes) -> None:
+        frame = body + crc16(body)
+        if self.mode == "corrupt":
+            frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])
+        elif self.mode == "torn":
+            frame = frame[: len(frame) // 2]
+        os.write(self.master, frame)
+
+    def _handle(self, req: bytes) -> None:
+        self.requests.append(req)
+        if req[0] != self.slave or self.mode == "silent" or crc16(req[:-2]) != req[-2:]:
+            return  # not addressed to us, or damaged: a real RS-485 device stays silent
+        fc = req[1]
+        if fc == 0x10:
+            address, count, nbytes = struct.unpack(">HHB", req[2:7])
+            self._on_write(address, req[7 : 7 + nbytes])
+            self._reply(req[:6])
+        elif fc == 0x03:
+            address, count = struct.unpack(">HH", req[2:6])
+            self._on_poll()
+            data = self._status_bytes()[: 2 * count] if address == 2000 else bytes(2 * count)
+            self._reply(bytes([req[0], 0x03, 2 * count]) + data)
+
+    def _serve(self) -> None:
+        buf = b""
+        while not self._stop:
+            try:
+                ready, _, _ = select.select([self.master], [], [], 0.05)
+                if not ready:
+                    continue
+                buf += os.read(self.master, 256)
+            except OSError:
+                return
+            while len(buf) >= 8:
+                need = 9 + buf[6] if buf[1] == 0x10 and len(buf) >= 7 else 8
+                if len(buf) < need:
+                    break
+                self._handle(buf[:need])
+                buf = buf[need:]
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(1.0)
+        for fd in (self.master, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
