@@ -96,19 +96,14 @@ def replay_log(
     truth = truth_msgs[-1].json() if truth_msgs else None
     logged = estimates[-1] if estimates else None
     name = estimator or cell.estimator.plugin
-    if "peg" not in frames or "hole" not in frames:
+
+    def not_replayed(outcome: str | None, why: str) -> ReplayResult:
         return ReplayResult(
-            str(path),
-            name,
-            logged,
-            None,
-            False,
-            logged_outcome,
-            None,
-            None,
-            None,
-            "the log has no peg and hole frames to replay",
+            str(path), name, logged, None, False, logged_outcome, outcome, None, None, why
         )
+
+    if "peg" not in frames or "hole" not in frames:
+        return not_replayed(None, "the log has no peg and hole frames to replay")
     if truth is not None:  # SIMULATION GROUND TRUTH, so the oracle can be replayed too
         empty = np.zeros((0, 0))
         frames["peg"].truth = SimTruth(empty, empty, empty, empty, SE2())
@@ -119,19 +114,8 @@ def replay_log(
     note = ""
     try:
         new = est_plugin.estimate(frames["peg"], frames["hole"], frames.get("background"))
-    except Exception as exc:
-        return ReplayResult(
-            str(path),
-            name,
-            logged,
-            None,
-            False,
-            logged_outcome,
-            "failed",
-            None,
-            None,
-            f"replayed estimate failed: {exc}",
-        )
+    except Exception as exc:  # a failing estimator is a replay result, not a crash
+        return not_replayed("failed", f"replayed estimate failed: {exc}")
     replayed = {
         "T_sp_sh": new.T_sp_sh.as_dict(),
         "confidence": new.confidence,
