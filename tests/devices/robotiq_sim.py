@@ -11,6 +11,7 @@ import os
 import select
 import struct
 import threading
+import tty
 
 from plugins.devices.modbus_rtu import crc16
 
@@ -18,6 +19,8 @@ from plugins.devices.modbus_rtu import crc16
 class RobotiqSimulator:
     def __init__(self, slave: int = 9, object_at: int | None = 120):
         self.master, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)  # a serial line: no echo, no line editing
+        tty.setraw(self.master)
         self.port = os.ttyname(self.slave_fd)
         self.slave = slave
         self.object_at = object_at

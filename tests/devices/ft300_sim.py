@@ -1,0 +1,76 @@
+"""A Robotiq FT 300 on a pty pair: streams 16-byte frames at 100 Hz once told to.
+
+Modes: ``garbage`` (junk between frames), ``torn`` (every other frame cut short),
+``corrupt`` (bad CRCs), ``silent`` (stream stops); the jam sequence stops the stream.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+import tty
+
+from plugins.devices.modbus_rtu import crc16
+from plugins.devices.robotiq_ft300 import JAM, START_STREAM, encode_frame
+
+
+class FT300Simulator:
+    def __init__(self, rate_hz: float = 100.0):
+        self.master, self.slave_fd = os.openpty()
+        tty.setraw(self.slave_fd)  # a serial line: no echo, no line editing
+        tty.setraw(self.master)
+        self.port = os.ttyname(self.slave_fd)
+        self.wrench = (1.5, -2.0, 9.81, 0.1, -0.2, 0.05)  # N and N·m
+        self.mode = "ok"
+        self.streaming = False
+        self.received = b""
+        self.period = 1.0 / rate_hz
+        self._stop = False
+        self._n = 0
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop:
+            try:
+                ready, _, _ = select.select([self.master], [], [], 0.002)
+                if ready:
+                    self.received += os.read(self.master, 256)
+                    if START_STREAM in self.received:
+                        self.streaming = True
+                        echo = START_STREAM[:6]
+                        os.write(self.master, echo + crc16(echo))  # the write is acknowledged
+                        self.received = self.received.replace(START_STREAM, b"")
+                    if JAM[:10] in self.received:
+                        self.streaming = False
+                if self.streaming and time.monotonic() >= next_t and self.mode != "silent":
+                    next_t = time.monotonic() + self.period
+                    self._n += 1
+                    frame = encode_frame(*self.wrench)
+                    if self.mode == "garbage":
+                        frame = b"\x00\x13\x37\x20" + frame
+                    elif self.mode == "torn" and self._n % 2:
+                        frame = frame[:7]
+                    elif self.mode == "corrupt":
+                        frame = frame[:-1] + bytes([frame[-1] ^ 0x55])
+                    os.write(self.master, frame)
+            except OSError:
+                return
+
+    def unplug(self) -> None:
+        self._stop = True
+        self._thread.join(1.0)
+        os.close(self.master)
+        self.master = -1
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(1.0)
+        for fd in (self.master, self.slave_fd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
