@@ -191,10 +191,21 @@ def multi_start_icp(
 
 
 def is_symmetric_twin(
-    a: SE2, b: SE2, symmetry_deg, trans_tol_mm: float, rot_tol_deg: float
+    a: SE2,
+    b: SE2,
+    symmetry_deg,
+    trans_tol_mm: float,
+    rot_tol_deg: float,
+    anchor: np.ndarray | None = None,
 ) -> bool:
-    """True when two hypotheses are the same pose up to the part's rotational symmetry."""
-    if np.hypot(a.x_mm - b.x_mm, a.y_mm - b.y_mm) > trans_tol_mm:
+    """True when two hypotheses are the same pose up to the part's rotational symmetry.
+
+    Positions are compared where each hypothesis puts ``anchor`` (the peg cloud's centroid):
+    two rotations of a round peg land it in the same place with different translations.
+    """
+    pa = a.apply(anchor[None])[0] if anchor is not None else np.array([a.x_mm, a.y_mm])
+    pb = b.apply(anchor[None])[0] if anchor is not None else np.array([b.x_mm, b.y_mm])
+    if np.hypot(*(pa - pb)) > trans_tol_mm:
         return False
     if symmetry_deg == 360:
         return True
@@ -203,7 +214,11 @@ def is_symmetric_twin(
 
 
 def margin_to_rival(
-    hypotheses: list[Hypothesis], symmetry_deg, trans_tol_mm: float, rot_tol_deg: float = 5.0
+    hypotheses: list[Hypothesis],
+    symmetry_deg,
+    trans_tol_mm: float,
+    rot_tol_deg: float = 5.0,
+    anchor: np.ndarray | None = None,
 ) -> float:
     """Score margin between the best hypothesis and the best one that is not its twin."""
     if not hypotheses:
@@ -211,7 +226,13 @@ def margin_to_rival(
     best = hypotheses[0]
     for h in hypotheses[1:]:
         if not is_symmetric_twin(
-            best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg
+            best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg, anchor
         ):
-            return best.inlier_ratio - h.inlier_ratio
+            return max(0.0, best.inlier_ratio - h.inlier_ratio)
     return best.inlier_ratio
+
+
+def canonical_round(transform: SE2, anchor: np.ndarray) -> SE2:
+    """Round part: the rotation-free transform landing ``anchor`` where ``transform`` does."""
+    landed = transform.apply(anchor[None])[0]
+    return SE2(float(landed[0] - anchor[0]), float(landed[1] - anchor[1]), 0.0)

@@ -22,7 +22,7 @@ from cell.errors import EstimationError
 from plugins.estimator import filtering
 from plugins.estimator.gradient_models import load_model
 from plugins.estimator.reconstruction import Reconstructor
-from plugins.estimator.registration import margin_to_rival, multi_start_icp
+from plugins.estimator.registration import canonical_round, margin_to_rival, multi_start_icp
 
 PARAMS = {"gradient_model", "weights", "ambiguity_margin", "subsample_mm", "level_sigma_mm"}
 
@@ -93,11 +93,19 @@ class Touch2InsertEstimator(Estimator):
             proc.icp_inlier_distance_mm,
         )
         best = hyps[0]
+        anchor = peg_pts.mean(axis=0)
         margin = margin_to_rival(
-            hyps, self.recipe.symmetry_deg, max(0.5, 5 * proc.icp_inlier_distance_mm), 10.0
+            hyps,
+            self.recipe.symmetry_deg,
+            max(0.5, 5 * proc.icp_inlier_distance_mm),
+            10.0,
+            anchor,
         )
+        transform = best.transform
+        if self.recipe.symmetry_deg == 360:  # a round part has no rotation to estimate
+            transform = canonical_round(transform, anchor)
         return Estimate(
-            T_sp_sh=best.transform,
+            T_sp_sh=transform,
             confidence=float(best.inlier_ratio),
             inlier_ratio=float(best.inlier_ratio),
             margin=float(margin),
