@@ -105,11 +105,11 @@ def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
     """Check the hash chain, every listed file's SHA-256, and unlisted log files."""
     path = log_dir / INDEX_NAME
     problems: list[Problem] = []
-    if not path.exists():
-        return [Problem(str(path), "no index")]
     prev = GENESIS
     listed = set()
-    with open(path, "rb") as f:
+    if not path.exists():
+        problems.append(Problem(str(path), "no index"))
+    with open(path, "rb") if path.exists() else open(os.devnull, "rb") as f:
         lines = f.read().split(b"\n")
     if lines and lines[-1] == b"":
         lines.pop()
