@@ -8,29 +8,23 @@ from __future__ import annotations
 
 import os
 import select
-import threading
 import time
-import tty
 
 from plugins.devices.modbus_rtu import crc16
 from plugins.devices.robotiq_ft300 import JAM, START_STREAM, encode_frame
+from tests.devices.pty_device import PtyDevice
 
 
-class FT300Simulator:
+class FT300Simulator(PtyDevice):
     def __init__(self, rate_hz: float = 100.0):
-        self.master, self.slave_fd = os.openpty()
-        tty.setraw(self.slave_fd)  # a serial line: no echo, no line editing
-        tty.setraw(self.master)
-        self.port = os.ttyname(self.slave_fd)
+        super().__init__()
         self.wrench = (1.5, -2.0, 9.81, 0.1, -0.2, 0.05)  # N and N·m
         self.mode = "ok"
         self.streaming = False
         self.received = b""
         self.period = 1.0 / rate_hz
-        self._stop = False
         self._n = 0
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self.start()
 
     def _run(self) -> None:
         next_t = time.monotonic()
@@ -59,18 +53,3 @@ class FT300Simulator:
                     os.write(self.master, frame)
             except OSError:
                 return
-
-    def unplug(self) -> None:
-        self._stop = True
-        self._thread.join(1.0)
-        os.close(self.master)
-        self.master = -1
-
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join(1.0)
-        for fd in (self.master, self.slave_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass

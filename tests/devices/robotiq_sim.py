@@ -10,18 +10,14 @@ from __future__ import annotations
 import os
 import select
 import struct
-import threading
-import tty
 
 from plugins.devices.modbus_rtu import crc16
+from tests.devices.pty_device import PtyDevice
 
 
-class RobotiqSimulator:
+class RobotiqSimulator(PtyDevice):
     def __init__(self, slave: int = 9, object_at: int | None = 120):
-        self.master, self.slave_fd = os.openpty()
-        tty.setraw(self.slave_fd)  # a serial line: no echo, no line editing
-        tty.setraw(self.master)
-        self.port = os.ttyname(self.slave_fd)
+        super().__init__()
         self.slave = slave
         self.object_at = object_at
         self.command = bytearray(6)
@@ -32,9 +28,7 @@ class RobotiqSimulator:
         self.mode = "ok"
         self.polls_since_move = 0
         self.requests: list[bytes] = []
-        self._stop = False
-        self._thread = threading.Thread(target=self._serve, daemon=True)
-        self._thread.start()
+        self.start()
 
     # ------------------------------------------------------------------ behaviour
     def _status_bytes(self) -> bytes:
@@ -73,13 +67,6 @@ class RobotiqSimulator:
         """The part slips out: the fingers close fully."""
         self.position, self.obj = 255, 3
 
-    def unplug(self) -> None:
-        """Pull the USB–RS-485 adapter: the pty master goes away."""
-        self._stop = True
-        self._thread.join(1.0)  # the fd number must not be reused while the thread runs
-        os.close(self.master)
-        self.master = -1
-
     # -------------------------------------------------------------------- wire
     def _reply(self, body: bytes) -> None:
         frame = body + crc16(body)
@@ -104,7 +91,7 @@ class RobotiqSimulator:
             data = self._status_bytes()[: 2 * count] if address == 2000 else bytes(2 * count)
             self._reply(bytes([req[0], 0x03, 2 * count]) + data)
 
-    def _serve(self) -> None:
+    def _run(self) -> None:
         buf = b""
         while not self._stop:
             try:
@@ -120,12 +107,3 @@ class RobotiqSimulator:
                     break
                 self._handle(buf[:need])
                 buf = buf[need:]
-
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join(1.0)
-        for fd in (self.master, self.slave_fd):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
