@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -113,7 +112,7 @@ def read_log(
         _check_data_crc(path)
         try:
             return _read_indexed(path, topics, with_attachments)
-        except (McapError, ValueError, EOFError, KeyError, OSError, Exception) as exc:
+        except Exception as exc:  # any reader failure on a damaged file is one LogError
             raise LogError(f"{path}: corrupt run log ({type(exc).__name__}: {exc})") from exc
     return _read_stream(path, topics)
 

@@ -116,7 +116,6 @@ class Runner:
         self.seed = seed
         self.log_dir = Path(log_dir)
         self.estop_requested = estop_requested
-        self.live = live
         self.world: SimWorld | None = None
         f = self.cell.frames
         if self.cell.simulation is not None:

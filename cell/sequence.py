@@ -16,7 +16,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from transitions import Machine
@@ -79,7 +79,6 @@ class CycleRecord:
     estimate: Estimate | None = None
     insertion: InsertionResult | None = None
     retouches: int = 0
-    state_times: list[tuple[str, float]] = field(default_factory=list)
     estimate_wall_s: float = 0.0
 
 
@@ -116,7 +115,6 @@ class Cycle:
 
     def _log_transition(self, event) -> None:
         source = event.transition.source
-        self.record.state_times.append((self.state, self.now()))
         self.p.logger.state(self.now(), source, self.state, event.event.name)
         if TRACE_STATES:  # after the transition is durable in the log (crash tests read this)
             print(f"state: {self.state}", file=sys.stderr, flush=True)
@@ -207,11 +205,14 @@ class Cycle:
             return "retouch"
         raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
 
+    def _measured_frames(self) -> tuple[SE2, SE2]:
+        """``T_sp_p`` (peg in the peg-touch sensor frame) and ``T_p_ee`` (from the jig)."""
+        f = self.frames
+        return self._T_w_sp.inverse() @ f.T_w_jig.to_se2(), f.T_p_ee.to_se2()
+
     def _log_frames_and_truth(self) -> None:
         """The measured frames the estimate is composed with, and (simulation only) the truth."""
-        f = self.frames
-        T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
-        T_p_ee = f.T_p_ee.to_se2()
+        T_sp_p, T_p_ee = self._measured_frames()
         self.p.logger.data(
             self.now(),
             "/cell/frames",
@@ -235,11 +236,8 @@ class Cycle:
             )
 
     def _pre_insert(self) -> None:
-        f = self.frames
-        T_sp_p = self._T_w_sp.inverse() @ f.T_w_jig.to_se2()
-        T_p_ee = f.T_p_ee.to_se2()
+        T_sp_p, T_p_ee = self._measured_frames()
         T_w_h, T_w_ee = ee_target(self._T_w_sh, self.record.estimate.T_sp_sh, T_sp_p, T_p_ee)
-        self.T_w_h_estimate = T_w_h
         self.p.robot.move_to(T_w_ee, self.recipe.process.approach_height_mm)
         self.p.robot.move_to(T_w_ee, 0.5)
         self.p.logger.pose(self.now(), "world", "hole_estimate", T_w_h, 0.0)

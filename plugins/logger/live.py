@@ -7,7 +7,6 @@ process, shared by every cycle; its own context keeps it apart from any other SD
 
 from __future__ import annotations
 
-import json
 import sys
 from typing import Any
 
@@ -70,7 +69,3 @@ def live_view(host: str, port: int) -> LiveView:
             flush=True,
         )
     return _SERVERS[key]
-
-
-def json_schema_bytes(schema: dict) -> bytes:
-    return json.dumps(schema).encode()
