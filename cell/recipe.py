@@ -267,6 +267,19 @@ class Simulation(StrictModel):
     hole_rotation_deg: Annotated[float, Field(ge=0, le=360)] = 360.0
 
 
+class Loopback(StrictModel):
+    """Run the real plugins against this machine's device simulators (one shared world).
+
+    ``tactile`` holds the simulated sensor's noise params (``taxim_sim``), ``contact`` the
+    contact model's (``friction_coefficient``, ...); plugin params written ``loopback:NAME``
+    receive the simulator's address (see ``plugins/simulators/loopback_cell.py``).
+    """
+
+    surface_z_mm: float = 100.0
+    tactile: dict[str, Any] = {}
+    contact: dict[str, Any] = {}
+
+
 class CellConfig(StrictModel):
     """A cell: one plugin per role, the fixed frames, and (for simulation) the perturbation."""
 
@@ -277,6 +290,7 @@ class CellConfig(StrictModel):
     logger: PluginChoice
     frames: Frames
     simulation: Simulation | None = None
+    loopback: Loopback | None = None
     state_timeout_s: PositiveMm = 30.0
 
     def content_hash(self) -> str:

@@ -117,8 +117,15 @@ class Runner:
         self.log_dir = Path(log_dir)
         self.estop_requested = estop_requested
         self.world: SimWorld | None = None
+        self.loopback = None  # plugins.simulators.loopback_cell.LoopbackCell, or None
+        self.declared_cell = self.cell
         f = self.cell.frames
-        if self.cell.simulation is not None:
+        if self.cell.loopback is not None:
+            from plugins.simulators.loopback_cell import LoopbackCell
+
+            self.loopback = LoopbackCell(self.recipe, self.cell, seed)
+            self.cell = self.loopback.wired(self.cell)
+        elif self.cell.simulation is not None:
             self.world = SimWorld(
                 f.T_w_hole_nominal.to_se2(),
                 f.T_w_jig.to_se2(),
@@ -126,11 +133,19 @@ class Runner:
                 np.random.default_rng(seed),
             )
         self.context = PluginContext(self.recipe, seed, self.world)
-        self.sensor = _instantiate("sensor", self.cell.sensor, self.context)
-        self.robot = _instantiate("robot", self.cell.robot, self.context)
-        self.estimator = _instantiate("estimator", self.cell.estimator, self.context)
-        for plugin in (self.sensor, self.robot, self.estimator):
-            plugin.connect()
+        self.plugins: list = []
+        try:
+            self.sensor = _instantiate("sensor", self.cell.sensor, self.context)
+            self.plugins.append(self.sensor)
+            self.robot = _instantiate("robot", self.cell.robot, self.context)
+            self.plugins.append(self.robot)
+            self.estimator = _instantiate("estimator", self.cell.estimator, self.context)
+            self.plugins.append(self.estimator)
+            for plugin in self.plugins:
+                plugin.connect()
+        except BaseException:
+            self.close()
+            raise
 
     def metadata(self, cycle: int, run_id: str) -> dict[str, str]:
         c = self.cell
@@ -141,7 +156,7 @@ class Runner:
             "recipe": self.recipe.name,
             "recipe_hash": self.recipe.content_hash(),
             "cell": c.name,
-            "cell_hash": c.content_hash(),
+            "cell_hash": self.declared_cell.content_hash(),
             "seed": str(self.seed),
             **{
                 f"plugin.{role}": _plugin_label(role, getattr(c, role).plugin)
@@ -151,6 +166,8 @@ class Runner:
         }
 
     def _new_world_cycle(self, cycle: int) -> None:
+        if self.loopback is not None:
+            self.loopback.new_cycle(cycle)
         if self.world is None:
             return
         sim = self.cell.simulation
@@ -202,6 +219,11 @@ class Runner:
             and record.hole.truth
         ):
             T_true = record.hole.truth.T_s_part @ record.peg.truth.T_s_part.inverse()
+        elif self.loopback is not None:  # SIMULATION TRUTH of the loopback's tactile feed
+            T_true = self.loopback.true_T_sp_sh()
+        else:
+            T_true = None
+        if T_true is not None:
             truth = T_true.as_dict()
             if est is not None:
                 et, er = pose_error(est.T_sp_sh, T_true, self.recipe.symmetry_deg)
@@ -255,11 +277,14 @@ class Runner:
             yield self.run_cycle(i)
 
     def close(self) -> None:
-        for plugin in (self.sensor, self.robot, self.estimator):
+        for plugin in getattr(self, "plugins", []):
             try:
                 plugin.close()
             except Exception:  # closing must not mask the run's result
                 pass
+        if self.loopback is not None:
+            self.loopback.close()
+            self.loopback = None
 
 
 def default_cell_path() -> Path:

@@ -22,7 +22,7 @@ from typing import Any
 from transitions import Machine
 
 from cell.contracts import Estimate, InsertionResult, RunLogger, TactileFrame
-from cell.errors import CellError, CycleTimeout, EmergencyStop, EstimationError
+from cell.errors import CellError, CycleTimeout, DeviceError, EmergencyStop, EstimationError
 from cell.geometry import SE2, ee_target
 from cell.recipe import CellConfig, ConnectorRecipe
 
@@ -124,7 +124,19 @@ class Cycle:
         self.p.logger.pose(self.now(), "world", "ee", pose, z)
 
     # ------------------------------------------------------------------------ actions
+    def _check_devices(self) -> None:
+        """Every plugin's health before the cycle moves anything; a device that is down ends
+        the cycle here, named, instead of hanging on its first call."""
+        for role in ("sensor", "robot", "estimator"):
+            report = getattr(self.p, role).health()
+            if not report.get("ok", True):
+                down = "; ".join(
+                    f"{k}: {v}" for k, v in report.items() if isinstance(v, str) and "DOWN" in v
+                )
+                raise DeviceError(f"{role} down before the cycle: {down or report}")
+
     def _grasp_from_jig(self) -> None:
+        self._check_devices()
         f, safe_z = self.frames, self.frames.safe_height_mm
         jig = f.T_w_jig.to_se2()
         sensor_over_jig = jig @ f.T_ee_sensor.to_se2().inverse()

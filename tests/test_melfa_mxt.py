@@ -9,7 +9,7 @@ import pytest
 
 from cell.errors import DeviceError, DeviceTimeoutError
 from plugins.devices.melfa_mxt import END, MOVE, NULL, POSE, SIZE, MelfaRealtime, MxtPacket
-from tests.devices.melfa_sim import MelfaSimulator
+from plugins.simulators.melfa_mxt import MelfaSimulator
 
 
 @pytest.fixture

@@ -6,7 +6,7 @@ import pytest
 
 from cell.errors import DeviceError, DeviceTimeoutError
 from plugins.devices.robotiq_ft300 import START_STREAM, RobotiqFT300, StreamParser, encode_frame
-from tests.devices.ft300_sim import FT300Simulator
+from plugins.simulators.robotiq_ft300 import FT300Simulator
 
 
 @pytest.fixture

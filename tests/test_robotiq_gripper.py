@@ -7,7 +7,7 @@ import pytest
 from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
 from plugins.devices.modbus_rtu import crc16, read_registers_request, write_registers_request
 from plugins.devices.robotiq_gripper import RobotiqGripper, command_bytes
-from tests.devices.robotiq_sim import RobotiqSimulator
+from plugins.simulators.robotiq_gripper import RobotiqSimulator
 
 
 @pytest.fixture

@@ -104,13 +104,26 @@ class MelfaRealtime:
         self.recv_timeout_s = recv_timeout_s or 2 * self.cycle_s  # the driver waits two cycles
         self.max_lost = max_lost
         self.lost = 0
+        self.lost_total = 0
         self.count = 0
         self.sock: socket.socket | None = None
 
-    def connect(self) -> tuple[float, ...]:
+    def connect(self, attempts: int = 10) -> tuple[float, ...]:
+        """Open the socket and wait for the controller to answer a NULL command."""
+        if self.sock is not None:
+            self.sock.close()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.settimeout(self.recv_timeout_s)
-        return self.exchange(MxtPacket(NULL, 0, POSE))
+        self.lost = 0
+        for _ in range(attempts):
+            try:
+                return self.exchange_null()
+            except DeviceTimeoutError:
+                continue
+        raise DeviceError(
+            f"MELFA {self.address[0]}:{self.address[1]}: no answer to {attempts} NULL packets "
+            "(is the robot program running MXT 1?)"
+        )
 
     def exchange(self, packet: MxtPacket) -> tuple[float, ...]:
         """Send one packet; the reply's pose (mm, degrees). Counts lost replies."""
@@ -123,6 +136,7 @@ class MelfaRealtime:
             raw, _ = self.sock.recvfrom(512)
         except TimeoutError:
             self.lost += 1
+            self.lost_total += 1
             if self.lost >= self.max_lost:
                 raise DeviceError(
                     f"MELFA {self.address[0]}:{self.address[1]}: robot down "
@@ -133,6 +147,10 @@ class MelfaRealtime:
             ) from None
         self.lost = 0
         return pose_from_wire(MxtPacket.decode(raw).data)
+
+    def exchange_null(self) -> tuple[float, ...]:
+        """A NULL command: the controller answers with its pose and does not move."""
+        return self.exchange(MxtPacket(NULL, 0, POSE))
 
     def move(self, x_mm, y_mm, z_mm, a_deg, b_deg, c_deg) -> tuple[float, ...]:
         return self.exchange(

@@ -2,7 +2,8 @@
 
 Answers every MXTCMD with the current pose, moving at most ``step_mm`` per cycle toward the
 commanded one; ``silent`` stops answering (a controller that stops mid-move); END is
-recorded.
+recorded. ``on_pose`` (the loopback world) sees every reached pose and may hold it back,
+as a rigid contact does.
 """
 
 from __future__ import annotations
@@ -10,17 +11,24 @@ from __future__ import annotations
 import math
 import socket
 import threading
+from collections.abc import Callable
 
 from plugins.devices.melfa_mxt import END, MOVE, POSE, MxtPacket
 
 
 class MelfaSimulator:
-    def __init__(self, step_mm: float = 1.0):
+    def __init__(
+        self,
+        step_mm: float = 1.0,
+        pose: tuple[float, ...] | None = None,
+        on_pose: Callable[[list[float]], None] | None = None,
+    ):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.port = self.sock.getsockname()[1]
-        self.pose = [300.0, 0.0, 400.0, math.pi, 0.0, math.pi, 0.0, 0.0]
+        self.pose = list(pose or (300.0, 0.0, 400.0, math.pi, 0.0, math.pi, 0.0, 0.0))
+        self.on_pose = on_pose
         self.step_mm = step_mm
         self.silent = False
         self.received: list[MxtPacket] = []
@@ -43,6 +51,8 @@ class MelfaSimulator:
                     d = pkt.data[i] - self.pose[i]
                     self.pose[i] += max(-self.step_mm, min(self.step_mm, d))
                 self.pose[3:6] = pkt.data[3:6]
+                if self.on_pose is not None:
+                    self.on_pose(self.pose)
             reply = MxtPacket(pkt.command, 0, POSE, tuple(self.pose), ccount=pkt.ccount)
             self.sock.sendto(reply.encode(), peer)
 

@@ -9,16 +9,22 @@ from __future__ import annotations
 import os
 import select
 import time
+from collections.abc import Callable
 
 from plugins.devices.modbus_rtu import crc16
 from plugins.devices.robotiq_ft300 import JAM, START_STREAM, encode_frame
-from tests.devices.pty_device import PtyDevice
+from plugins.simulators.pty_device import PtyDevice
 
 
 class FT300Simulator(PtyDevice):
-    def __init__(self, rate_hz: float = 100.0):
+    def __init__(
+        self,
+        rate_hz: float = 100.0,
+        wrench_source: Callable[[], tuple[float, ...]] | None = None,
+    ):
         super().__init__()
         self.wrench = (1.5, -2.0, 9.81, 0.1, -0.2, 0.05)  # N and N·m
+        self.wrench_source = wrench_source  # loopback: (N, N·mm) from the shared world
         self.mode = "ok"
         self.streaming = False
         self.received = b""
@@ -43,7 +49,13 @@ class FT300Simulator(PtyDevice):
                 if self.streaming and time.monotonic() >= next_t and self.mode != "silent":
                     next_t = time.monotonic() + self.period
                     self._n += 1
-                    frame = encode_frame(*self.wrench)
+                    wrench = self.wrench
+                    if self.wrench_source is not None:
+                        fx, fy, fz, tx, ty, tz = self.wrench_source()
+                        wrench = (fx, fy, fz, tx / 1000.0, ty / 1000.0, tz / 1000.0)
+                    # the sensor saturates at its int16 range (±327 N, ±32 N·m)
+                    lim = (327.0, 327.0, 327.0, 32.7, 32.7, 32.7)
+                    frame = encode_frame(*(max(-m, min(m, v)) for v, m in zip(wrench, lim)))
                     if self.mode == "garbage":
                         frame = b"\x00\x13\x37\x20" + frame
                     elif self.mode == "torn" and self._n % 2:

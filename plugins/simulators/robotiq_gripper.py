@@ -10,16 +10,25 @@ from __future__ import annotations
 import os
 import select
 import struct
+from collections.abc import Callable
 
 from plugins.devices.modbus_rtu import crc16
-from tests.devices.pty_device import PtyDevice
+from plugins.simulators.pty_device import PtyDevice
 
 
 class RobotiqSimulator(PtyDevice):
-    def __init__(self, slave: int = 9, object_at: int | None = 120):
+    def __init__(
+        self,
+        slave: int = 9,
+        object_at: int | None = 120,
+        object_probe: Callable[[], bool] | None = None,
+        on_open: Callable[[], None] | None = None,
+    ):
         super().__init__()
         self.slave = slave
         self.object_at = object_at
+        self.object_probe = object_probe  # loopback: is a part between the fingers?
+        self.on_open = on_open
         self.command = bytearray(6)
         self.sta = 0
         self.obj = 0
@@ -58,7 +67,12 @@ class RobotiqSimulator(PtyDevice):
             self.polls_since_move += 1
             if self.polls_since_move >= 2:  # moving for two polls, then arrives
                 target = self.command[3]
-                if self.object_at is not None and target > self.object_at:
+                present = self.object_at is not None and target > self.object_at
+                if self.object_probe is not None:
+                    present = target > (self.object_at or 0) and self.object_probe()
+                    if target < (self.object_at or 0) and self.on_open is not None:
+                        self.on_open()
+                if present:
                     self.position, self.obj = self.object_at, 2
                 else:
                     self.position, self.obj = target, 3

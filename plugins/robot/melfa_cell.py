@@ -1,0 +1,364 @@
+"""The real cell's arm (``melfa``): MELFA RV-4FRL over MXT, a Robotiq 2F gripper, a wrist F/T.
+
+Frames and units. The cell frame ``w`` is the robot base frame. At this plugin's boundary
+poses are planar (x, y mm; θ degrees about z) plus the height ``z`` (mm) above the work
+surface; on the wire the tool points down (A = 180°, B = 0°), C = θ + ``c_offset_deg``, and
+robot z = z + ``surface_z_mm``. Forces are N, torques N·mm; Fz > 0 resists the insertion.
+
+Motion: :meth:`move_to` streams one interpolated MOVE per controller cycle at ``speed_mm_s``
+until the reported pose is within ``position_tolerance_mm`` (or ``move_timeout_s``). While
+a part is held the gripper is polled every ``gripper_poll_s`` (the 2F faults without traffic
+for 1 s; a lost part raises :class:`GraspLostError`).
+
+Insertion is an admittance loop at the controller's cycle on the wrist wrench:
+``v_z = v · clip(1 − Fz / F_push, −1, 1)`` (F_push = ``push_fraction`` × the recipe's force
+limit) and a lateral compliance ``x = x₀ + Fx / k``. It succeeds at the recipe's stroke
+(hole chamfer + insertion depth), fails on the force limit, on a stall, or on a timeout.
+
+Faults: every device call has a timeout; failures raise DeviceError / DeviceTimeoutError /
+GraspLostError, which the state machine maps to the safe state. A device that failed is
+marked down; the next cycle's first call on it reconnects once (serial, CAN) or reports it
+down. Nothing reconnects silently during an insertion.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from cell.contracts import InsertionResult, PluginContext, Robot, Wrench, check_params
+from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
+from cell.geometry import SE2
+from plugins.devices.ati_netcan import AtiNetCan
+from plugins.devices.melfa_mxt import CYCLE_S, MelfaRealtime
+from plugins.devices.robotiq_ft300 import RobotiqFT300
+from plugins.devices.robotiq_gripper import RobotiqGripper
+
+PARAMS = {
+    "host",
+    "port",
+    "controller",
+    "max_lost_packets",
+    "surface_z_mm",
+    "c_offset_deg",
+    "speed_mm_s",
+    "position_tolerance_mm",
+    "move_timeout_s",
+    "gripper",
+    "ft_sensor",
+    "insertion",
+    "gripper_poll_s",
+}
+INSERTION_PARAMS = {
+    "speed_mm_s",
+    "lateral_stiffness_n_per_mm",
+    "push_fraction",
+    "stall_s",
+    "timeout_s",
+    "depth_tolerance_mm",
+}
+
+
+def _ft_sensor(cfg: dict[str, Any]):
+    """The wrist F/T client named by ``ft_sensor.kind`` (``ft300`` or ``ati_netcan``)."""
+    kind = cfg.get("kind")
+    if kind == "ft300":
+        return RobotiqFT300(str(cfg["port"]), float(cfg.get("stream_timeout_s", 0.2)))
+    if kind == "ati_netcan":
+        return AtiNetCan(
+            str(cfg["channel"]),
+            interface=str(cfg.get("interface", "socketcan")),
+            base=int(cfg.get("base", 0)),
+            bitrate=cfg.get("bitrate"),
+            timeout_s=float(cfg.get("timeout_s", 0.05)),
+        )
+    raise DeviceError(f"melfa: ft_sensor.kind must be 'ft300' or 'ati_netcan', got {kind!r}")
+
+
+class MelfaCellRobot(Robot):
+    """MELFA arm + Robotiq gripper + wrist F/T, as one robot plugin."""
+
+    def __init__(self, params: dict[str, Any], context: PluginContext):
+        check_params("melfa robot", params, PARAMS, DeviceError)
+        for key in ("host", "gripper", "ft_sensor"):
+            if key not in params:
+                raise DeviceError(f"melfa robot: params.{key} is required")
+        ins = dict(params.get("insertion", {}))
+        check_params("melfa robot insertion", ins, INSERTION_PARAMS, DeviceError)
+        self.controller = str(params.get("controller", "CR800"))
+        self.arm = MelfaRealtime(
+            str(params["host"]),
+            int(params.get("port", 10000)),
+            self.controller,
+            max_lost=int(params.get("max_lost_packets", 100)),
+        )
+        self.cycle_s = CYCLE_S[self.controller]
+        g = dict(params["gripper"])
+        self.gripper = RobotiqGripper(
+            str(g["port"]), int(g.get("slave", 9)), float(g.get("timeout_s", 0.1))
+        )
+        self.grip_speed, self.grip_force = int(g.get("speed", 255)), int(g.get("force", 150))
+        self.ft = _ft_sensor(dict(params["ft_sensor"]))
+        self.ft_kind = params["ft_sensor"]["kind"]
+        self.surface_z_mm = float(params.get("surface_z_mm", 0.0))
+        self.c_offset_deg = float(params.get("c_offset_deg", 0.0))
+        self.speed_mm_s = float(params.get("speed_mm_s", 250.0))
+        self.tolerance_mm = float(params.get("position_tolerance_mm", 0.05))
+        self.move_timeout_s = float(params.get("move_timeout_s", 20.0))
+        self.gripper_poll_s = float(params.get("gripper_poll_s", 0.2))
+        self.ins_speed = float(ins.get("speed_mm_s", 5.0))
+        self.ins_k = float(ins.get("lateral_stiffness_n_per_mm", 2.0))
+        self.push_fraction = float(ins.get("push_fraction", 0.8))
+        self.stall_s = float(ins.get("stall_s", 0.5))
+        self.ins_timeout_s = float(ins.get("timeout_s", 15.0))
+        self.depth_tol = float(ins.get("depth_tolerance_mm", 0.05))
+        self._pose: tuple[float, ...] | None = None  # robot x, y, z mm, a, b, c deg
+        self._holding = False
+        self._down: dict[str, str] = {}
+        self._last_grip_poll = 0.0
+        self._wrench = Wrench(0.0, 0.0, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ lifecycle
+    def _devices(self):
+        return (("arm", self.arm), ("gripper", self.gripper), ("ft_sensor", self.ft))
+
+    def connect(self) -> None:
+        for name, _ in self._devices():
+            self._connect_one(name)
+
+    def _connect_one(self, name: str) -> None:
+        try:
+            if name == "arm":
+                self._pose = self.arm.connect()
+            elif name == "gripper":
+                self.gripper.connect()
+                self.gripper.activate()
+            else:
+                self.ft.connect()
+        except DeviceError as exc:
+            self._down[name] = str(exc)
+            raise DeviceError(f"melfa {name} down: {exc}") from exc
+        self._down.pop(name, None)
+
+    def _call(self, name: str, fn, *args):
+        """Call a device; a failure marks it down (and re-raises with the device named)."""
+        if name in self._down:
+            self._reconnect(name)
+        try:
+            return fn(*args)
+        except GraspLostError:
+            raise
+        except DeviceTimeoutError as exc:
+            self._down[name] = str(exc)
+            raise DeviceTimeoutError(f"melfa {name}: {exc}") from exc
+        except DeviceError as exc:
+            self._down[name] = str(exc)
+            raise DeviceError(f"melfa {name}: {exc}") from exc
+
+    def _reconnect(self, name: str) -> None:
+        """One reconnect attempt between operations; a device that stays silent is down."""
+        device = dict(self._devices())[name]
+        try:
+            device.close()
+        except Exception:  # closing a dead link may fail; the reconnect decides
+            pass
+        try:
+            self._connect_one(name)
+        except DeviceError as exc:
+            raise DeviceError(
+                f"melfa {name} is down (was: {self._down.get(name, '?')}); reconnect failed: "
+                f"{exc}"
+            ) from exc
+
+    def health(self) -> dict[str, Any]:
+        report: dict[str, Any] = {"ok": True}
+        for name, _ in self._devices():
+            try:
+                if name in self._down:
+                    self._reconnect(name)
+                if name == "arm":
+                    self._pose = self.arm.exchange_null()
+                    report["arm"] = (
+                        f"MELFA {self.controller} at {self.arm.address[0]}:{self.arm.address[1]}, "
+                        f"cycle {self.cycle_s * 1000:.1f} ms, lost {self.arm.lost_total} packets"
+                    )
+                elif name == "gripper":
+                    st = self.gripper.status()
+                    report["gripper"] = (
+                        f"Robotiq 2F on {self.gripper.bus.port_name} slave {self.gripper.slave}: "
+                        f"gSTA {st.activation_state}, gOBJ {st.object_state}, gFLT {st.fault}"
+                    )
+                else:
+                    w = self.ft.wrench()
+                    desc = getattr(self.ft, "describe", lambda: {})()
+                    report["ft_sensor"] = (
+                        f"{self.ft_kind} {desc.get('device', getattr(self.ft, 'port_name', ''))} "
+                        f"{desc.get('firmware', '')}: Fz {w.fz:.2f} N"
+                    ).replace("  ", " ")
+            except DeviceError as exc:
+                self._down[name] = str(exc)
+                report[name] = f"DOWN: {exc}"
+                report["ok"] = False
+        return report
+
+    def close(self) -> None:
+        for _, device in self._devices():
+            try:
+                device.close()
+            except Exception:  # close must be safe on a dead link, and twice
+                pass
+
+    # -------------------------------------------------------------------- wire
+    def _wire_pose(self, T_w_ee: SE2, z_mm: float) -> np.ndarray:
+        return np.array(
+            [
+                T_w_ee.x_mm,
+                T_w_ee.y_mm,
+                z_mm + self.surface_z_mm,
+                180.0,
+                0.0,
+                T_w_ee.theta_deg + self.c_offset_deg,
+            ]
+        )
+
+    def _exchange(self, target: np.ndarray) -> tuple[float, ...]:
+        """One MOVE at the controller's cycle; a lost reply is tolerated (counted)."""
+        try:
+            self._pose = self._call("arm", self.arm.move, *map(float, target))
+        except DeviceTimeoutError:
+            self._down.pop("arm", None)  # one lost packet is not a dead robot
+        return self._pose
+
+    def _current(self) -> np.ndarray:
+        if self._pose is None:
+            self._pose = self._call("arm", self.arm.connect)
+        return np.array(self._pose[:6], dtype=np.float64)
+
+    def _poll_gripper(self) -> None:
+        now = time.monotonic()
+        if self._holding and now - self._last_grip_poll >= self.gripper_poll_s:
+            self._last_grip_poll = now
+            try:
+                self._call("gripper", self.gripper.check_holding)
+            except GraspLostError:
+                self._holding = False
+                raise
+
+    # ------------------------------------------------------------------- motion
+    def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
+        target = self._wire_pose(T_w_ee, z_mm)
+        start = self._current()
+        dist = float(np.linalg.norm(target[:3] - start[:3]))
+        rot = abs((target[5] - start[5] + 180.0) % 360.0 - 180.0)
+        steps = max(1, int(math.ceil(max(dist / (self.speed_mm_s * self.cycle_s), rot / 0.5))))
+        delta = target - start
+        delta[5] = (target[5] - start[5] + 180.0) % 360.0 - 180.0
+        deadline = time.monotonic() + self.move_timeout_s
+        tick = time.monotonic()
+        i = 0
+        while True:
+            i = min(i + 1, steps)
+            self._exchange(start + delta * (i / steps))
+            self._poll_gripper()
+            here = np.array(self._pose[:3])
+            if i == steps and np.linalg.norm(here - target[:3]) <= self.tolerance_mm:
+                break
+            if time.monotonic() > deadline:
+                raise DeviceTimeoutError(
+                    f"melfa arm: move to ({target[0]:.1f}, {target[1]:.1f}, {target[2]:.1f}) not "
+                    f"reached within {self.move_timeout_s:.0f} s (at "
+                    f"{here[0]:.1f}, {here[1]:.1f}, {here[2]:.1f})"
+                )
+            tick += self.cycle_s
+            pause = tick - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)
+        return self.pose()[0]
+
+    def pose(self) -> tuple[SE2, float]:
+        x, y, z, _a, _b, c = self._current()
+        return SE2(float(x), float(y), float(c) - self.c_offset_deg), float(z) - self.surface_z_mm
+
+    def stop(self) -> None:
+        """Hold where the arm is (one MOVE to the reported pose)."""
+        if self._pose is not None:
+            self._exchange(np.array(self._pose[:6]))
+
+    # ------------------------------------------------------------------ gripper
+    def grasp(self) -> bool:
+        self._holding = bool(
+            self._call("gripper", self.gripper.grasp, self.grip_speed, self.grip_force)
+        )
+        self._last_grip_poll = time.monotonic()
+        return self._holding
+
+    def release(self) -> None:
+        self._holding = False
+        self._call("gripper", self.gripper.release)
+
+    def holding(self) -> bool:
+        return self._holding
+
+    def wrench(self) -> Wrench:
+        self._wrench = self._call("ft_sensor", self.ft.wrench)
+        return self._wrench
+
+    # ---------------------------------------------------------------- insertion
+    def stiffness_insert(self, recipe) -> InsertionResult:
+        if not self._holding:
+            raise GraspLostError("melfa gripper: no part held at insertion")
+        proc, hole = recipe.process, recipe.hole
+        stroke = hole.chamfer_mm / math.tan(math.radians(hole.chamfer_angle_deg))
+        stroke += proc.insertion_depth_mm
+        f_push = self.push_fraction * proc.force_limit_n
+        start = self._current()
+        cmd = start.copy()
+        trace: list[Wrench] = []
+        t0 = tick = time.monotonic()
+        best_depth, best_t = -math.inf, t0
+        max_force = 0.0
+
+        def result(success: bool, cause: str, depth: float) -> InsertionResult:
+            self.stop()
+            detail = {"stroke_mm": stroke, "push_force_n": f_push, "samples": len(trace)}
+            return InsertionResult(success, cause, depth, max_force, trace, detail)
+
+        while True:
+            w = self.wrench()
+            self._poll_gripper()
+            now = time.monotonic()
+            trace.append(Wrench(now - t0, w.fx, w.fy, w.fz, w.tx, w.ty, w.tz))
+            max_force = max(max_force, w.fz)
+            depth = -(self._pose[2] - self.surface_z_mm)
+            if w.fz > proc.force_limit_n:
+                return result(
+                    False,
+                    f"force limit: Fz {w.fz:.1f} N > limit {proc.force_limit_n:.1f} N at "
+                    f"{depth:.2f} mm",
+                    depth,
+                )
+            if depth >= stroke - self.depth_tol:
+                return result(True, "inserted", depth)
+            if depth > best_depth + 0.01:
+                best_depth, best_t = depth, now
+            elif now - best_t > self.stall_s:
+                return result(
+                    False,
+                    f"jammed at {depth:.2f} mm of {stroke:.2f} mm: no progress for "
+                    f"{self.stall_s:.1f} s at Fz {w.fz:.1f} N",
+                    depth,
+                )
+            if now - t0 > self.ins_timeout_s:
+                return result(False, f"insertion timed out at {depth:.2f} mm", depth)
+            v_z = self.ins_speed * float(np.clip(1.0 - w.fz / f_push, -1.0, 1.0))
+            cmd[2] -= v_z * self.cycle_s
+            cmd[0] = start[0] + w.fx / self.ins_k
+            cmd[1] = start[1] + w.fy / self.ins_k
+            self._exchange(cmd)
+            tick += self.cycle_s
+            pause = tick - time.monotonic()
+            if pause > 0:
+                time.sleep(pause)

@@ -1,0 +1,123 @@
+"""GelSight Mini over OpenCV (``gelsight_mini``): a live camera, or a recorded session.
+
+Every frame goes through the same steps, whatever its source: the vendor's border crop
+(``crop_fraction`` of each side, 1/7 by default), resize to 240×320 (INTER_AREA), BGR → RGB.
+The background is the mean of the first ``background_frames`` frames with nothing touching.
+A capture takes the freshest frame (a live camera drops its buffer). The scale,
+``mm_per_pixel``, is the Mini's 0.0634 mm/px at 240×320 unless configured.
+
+A failed read on a live camera reconnects once (the camera may be re-plugged between
+cycles); a capture never silently returns an old frame.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+
+from cell.contracts import PluginContext, TactileFrame, TactileSensor, check_params
+from cell.errors import DeviceError, TactileImageError
+from plugins.sensor.frame_sources import CameraSource, FrameSource, open_source
+
+HEIGHT_PX, WIDTH_PX = 240, 320
+PARAMS = {
+    "source",
+    "crop_fraction",
+    "mm_per_pixel",
+    "fps",
+    "exposure",
+    "wb_temperature",
+    "background_frames",
+    "frame_timeout_s",
+}
+
+
+def crop_and_resize(frame_bgr: np.ndarray, crop_fraction: float) -> np.ndarray:
+    """Crop ``crop_fraction`` of each side, resize to 240×320 and convert to RGB uint8."""
+    if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3 or frame_bgr.dtype != np.uint8:
+        raise TactileImageError(
+            f"GelSight frame must be (H, W, 3) uint8, got {frame_bgr.shape} {frame_bgr.dtype}"
+        )
+    h, w = frame_bgr.shape[:2]
+    dy, dx = int(round(h * crop_fraction)), int(round(w * crop_fraction))
+    core = frame_bgr[dy : h - dy, dx : w - dx]
+    if core.shape[:2] != (HEIGHT_PX, WIDTH_PX):
+        core = cv2.resize(core, (WIDTH_PX, HEIGHT_PX), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(core[:, :, ::-1])
+
+
+class GelSightMini(TactileSensor):
+    """Params: ``source`` (camera index, ``/dev/videoN``, video file, folder, or
+    ``follow:FOLDER``), ``crop_fraction`` (default 1/7), ``mm_per_pixel`` (0.0634),
+    ``fps`` (25), ``exposure`` (180, V4L2 units), ``wb_temperature`` (4500 K),
+    ``background_frames`` (10), ``frame_timeout_s`` (2)."""
+
+    def __init__(self, params: dict[str, Any], context: PluginContext):
+        check_params("gelsight_mini", params, PARAMS, DeviceError)
+        if "source" not in params:
+            raise DeviceError("gelsight_mini: params.source is required (camera index or path)")
+        self.source_spec = params["source"]
+        self.crop_fraction = float(params.get("crop_fraction", 1.0 / 7.0))
+        if not 0.0 <= self.crop_fraction < 0.5:
+            raise DeviceError(f"gelsight_mini: crop_fraction {self.crop_fraction} not in [0, 0.5)")
+        self.mm_per_pixel = float(params.get("mm_per_pixel", 0.0634))
+        self.fps = float(params.get("fps", 25.0))
+        self.exposure = float(params.get("exposure", 180.0))
+        self.wb_temperature = float(params.get("wb_temperature", 4500.0))
+        self.background_frames = int(params.get("background_frames", 10))
+        self.frame_timeout_s = float(params.get("frame_timeout_s", 2.0))
+        self.source: FrameSource | None = None
+        self.reconnects = 0
+        self._t0 = time.monotonic()
+
+    # -------------------------------------------------------------------- lifecycle
+    def connect(self) -> None:
+        self.close()
+        self.source = open_source(self.source_spec, self.fps, self.exposure, self.wb_temperature)
+
+    def close(self) -> None:
+        if self.source is not None:
+            self.source.close()
+            self.source = None
+
+    def health(self) -> dict[str, Any]:
+        src = self.source
+        return {
+            "ok": src is not None,
+            "device": f"GelSight Mini via OpenCV {cv2.__version__}: {self.source_spec}",
+            "frames": src.delivered if src else 0,
+            "dropped_frames": src.dropped if src else 0,
+            "reconnects": self.reconnects,
+            "mm_per_pixel": self.mm_per_pixel,
+        }
+
+    # ------------------------------------------------------------------------ frames
+    def _read(self, latest: bool) -> np.ndarray:
+        if self.source is None:
+            self.connect()
+        assert self.source is not None
+        try:
+            raw = (self.source.latest if latest else self.source.read)(self.frame_timeout_s)
+        except DeviceError:
+            if not isinstance(self.source, CameraSource):
+                raise
+            self.reconnects += 1  # a live camera may come back; a recording does not
+            self.connect()
+            raw = self.source.latest(self.frame_timeout_s)
+        return crop_and_resize(raw, self.crop_fraction)
+
+    def _frame(self, image: np.ndarray, kind) -> TactileFrame:
+        return TactileFrame(image, self.mm_per_pixel, time.monotonic() - self._t0, kind, None)
+
+    def background(self) -> TactileFrame:
+        frames = [self._read(latest=False).astype(np.float64) for _ in range(self.background_frames)]
+        mean = np.clip(np.mean(frames, axis=0) + 0.5, 0, 255).astype(np.uint8)
+        return self._frame(mean, None)
+
+    def capture(self, kind: str) -> TactileFrame:
+        if kind not in ("peg", "hole"):
+            raise DeviceError(f"gelsight_mini: cannot capture {kind!r}")
+        return self._frame(self._read(latest=True), kind)
