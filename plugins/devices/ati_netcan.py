@@ -26,7 +26,7 @@ import numpy as np
 from cell.contracts import Wrench
 from cell.errors import DeviceError, DeviceTimeoutError
 
-READ_SG, READ_SG2, READ_MATRIX, READ_COUNTS, READ_UNITS, READ_FIRMWARE = 0x0, 0x1, 0x2, 0x7, 0x8, 0xF
+READ_SG, READ_MATRIX, READ_COUNTS, READ_UNITS, READ_FIRMWARE = 0x0, 0x2, 0x7, 0x8, 0xF
 #: Unit codes → factor to N (force) and to N·mm (torque).
 FORCE_UNITS = {1: ("lbf", 4.448222), 2: ("N", 1.0), 4: ("kN", 1000.0), 5: ("kgf", 9.80665)}
 TORQUE_UNITS = {1: ("lbf·in", 112.98483), 3: ("N·m", 1000.0), 4: ("N·mm", 1.0)}
@@ -101,9 +101,8 @@ class AtiNetCan:
         if self.bus is None:
             raise DeviceError(f"CAN {self.channel}: ATI Net CAN is not connected")
         try:
-            self.bus.send(
-                can.Message(arbitration_id=can_id(self.base, opcode), data=data, is_extended_id=False)
-            )
+            msg_id = can_id(self.base, opcode)
+            self.bus.send(can.Message(arbitration_id=msg_id, data=data, is_extended_id=False))
         except can.CanError as exc:
             raise DeviceError(f"CAN {self.channel}: send failed ({exc})") from exc
         wanted = [can_id(self.base, opcode + i) for i in range(replies)]

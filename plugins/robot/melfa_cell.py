@@ -169,8 +169,7 @@ class MelfaCellRobot(Robot):
             self._connect_one(name)
         except DeviceError as exc:
             raise DeviceError(
-                f"melfa {name} is down (was: {self._down.get(name, '?')}); reconnect failed: "
-                f"{exc}"
+                f"melfa {name} is down (was: {self._down.get(name, '?')}); reconnect failed: {exc}"
             ) from exc
 
     def health(self) -> dict[str, Any]:

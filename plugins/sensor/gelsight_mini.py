@@ -113,7 +113,8 @@ class GelSightMini(TactileSensor):
         return TactileFrame(image, self.mm_per_pixel, time.monotonic() - self._t0, kind, None)
 
     def background(self) -> TactileFrame:
-        frames = [self._read(latest=False).astype(np.float64) for _ in range(self.background_frames)]
+        n = self.background_frames
+        frames = [self._read(latest=False).astype(np.float64) for _ in range(n)]
         mean = np.clip(np.mean(frames, axis=0) + 0.5, 0, 255).astype(np.uint8)
         return self._frame(mean, None)
 

@@ -96,7 +96,9 @@ class LoopbackCell:
 
     def __init__(self, recipe: ConnectorRecipe, cell: CellConfig, seed: int):
         if cell.loopback is None or cell.simulation is None:
-            raise RecipeError(f"cell {cell.name!r}: a loopback cell needs loopback: and simulation:")
+            raise RecipeError(
+                f"cell {cell.name!r}: a loopback cell needs both loopback: and simulation:"
+            )
         self.recipe, self.cell, self.seed = recipe, cell, seed
         lb, f = cell.loopback, cell.frames
         contact = SimRobot.contact_params(dict(lb.contact))

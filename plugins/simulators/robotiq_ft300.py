@@ -55,7 +55,9 @@ class FT300Simulator(PtyDevice):
                         wrench = (fx, fy, fz, tx / 1000.0, ty / 1000.0, tz / 1000.0)
                     # the sensor saturates at its int16 range (±327 N, ±32 N·m)
                     lim = (327.0, 327.0, 327.0, 32.7, 32.7, 32.7)
-                    frame = encode_frame(*(max(-m, min(m, v)) for v, m in zip(wrench, lim)))
+                    frame = encode_frame(
+                        *(max(-m, min(m, v)) for v, m in zip(wrench, lim, strict=True))
+                    )
                     if self.mode == "garbage":
                         frame = b"\x00\x13\x37\x20" + frame
                     elif self.mode == "torn" and self._n % 2:
