@@ -363,6 +363,39 @@ app.add_typer(logs_app, name="logs")
 
 
 @app.command()
+def doctor(
+    cell: Path = typer.Option(..., "--cell", help="cell config to check"),
+    recipe: str = typer.Option(
+        "usb_c", help="recipe the plugins are built with (a name or a .yaml path)"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print the reports as JSON"),
+) -> None:
+    """Connect every device of a cell and print what answered: versions, rates, faults.
+
+    Exit 0 when every plugin answered, 1 when any is down, 2 for a bad config. A loopback
+    cell config starts its device simulators first. Check this before the first cycle.
+    """
+    from cell.doctor import check_cell
+    from cell.runner import resolve_recipe
+
+    try:
+        reports = check_cell(cell, resolve_recipe(recipe))
+    except CellError as exc:
+        _fail(str(exc))
+    if json_out:
+        sys.stdout.write(json.dumps([r.__dict__ for r in reports], indent=2, default=str) + "\n")
+    else:
+        t = Table("role", "plugin", "status", "details", title=f"cell doctor: {cell}")
+        for r in reports:
+            status = "[green]OK[/]" if r.ok else "[bold red]DOWN[/]"
+            details = "\n".join(f"{k}: {v}" for k, v in r.details.items())
+            t.add_row(r.role, f"{r.plugin} ({r.version})", status, details)
+        out.print(t)
+    if not all(r.ok for r in reports):
+        raise typer.Exit(1)
+
+
+@app.command()
 def audit(
     log: Path = typer.Argument(..., help="a run log (.mcap, or an interrupted .mcap.part)"),
     json_out: bool = typer.Option(False, "--json", help="print the audit as one JSON document"),

@@ -101,32 +101,38 @@ class RobotiqFT300:
         self.wrench()  # the first frame must arrive within the stream timeout
 
     def wrench(self) -> Wrench:
-        """Read what has arrived; the newest wrench (N, N·mm)."""
+        """Read what has arrived; the newest wrench (N, N·mm). Returns at once while the
+        stream is fresh (a frame within ``stream_timeout_s``), else waits for one."""
         if self.serial is None:
             raise DeviceError(f"{self.port_name}: FT 300 is not connected")
         deadline = time.monotonic() + self.stream_timeout_s
-        got = False
         while True:
             try:
-                data = self.serial.read(self.serial.in_waiting or 1)
+                waiting = self.serial.in_waiting
+                if not waiting and self._fresh(time.monotonic()):
+                    return self.latest
+                data = self.serial.read(waiting or 1)
             except (serial.SerialException, OSError) as exc:
                 raise DeviceError(f"{self.port_name}: FT 300 link lost ({exc})") from exc
             now = time.monotonic()
             samples = self.parser.feed(data, now)
             if samples:
-                self.latest, self._last_frame_t, got = samples[-1], now, True
+                self.latest, self._last_frame_t = samples[-1], now
             if self.parser.bad_frames >= self.max_bad_frames:
                 raise DeviceError(
                     f"{self.port_name}: FT 300 bad communication "
                     f"({self.parser.bad_frames} corrupted frames in a row)"
                 )
-            if got and not (self.serial.in_waiting):
+            if self._fresh(now) and not self.serial.in_waiting:
                 return self.latest
             if now > deadline:
                 raise DeviceTimeoutError(
                     f"{self.port_name}: FT 300 stream stopped (no valid "
                     f"frame for {self.stream_timeout_s * 1000:.0f} ms)"
                 )
+
+    def _fresh(self, now: float) -> bool:
+        return self.latest is not None and now - self._last_frame_t < self.stream_timeout_s
 
     def close(self) -> None:
         if self.serial is not None:

@@ -126,8 +126,15 @@ class MelfaCellRobot(Robot):
         return (("arm", self.arm), ("gripper", self.gripper), ("ft_sensor", self.ft))
 
     def connect(self) -> None:
+        """Connect every device (each is tried); raise once, naming all that did not answer."""
+        failed = []
         for name, _ in self._devices():
-            self._connect_one(name)
+            try:
+                self._connect_one(name)
+            except DeviceError as exc:
+                failed.append(str(exc))
+        if failed:
+            raise DeviceError("; ".join(failed))
 
     def _connect_one(self, name: str) -> None:
         try:
@@ -193,10 +200,9 @@ class MelfaCellRobot(Robot):
                 else:
                     w = self.ft.wrench()
                     desc = getattr(self.ft, "describe", lambda: {})()
-                    report["ft_sensor"] = (
-                        f"{self.ft_kind} {desc.get('device', getattr(self.ft, 'port_name', ''))} "
-                        f"{desc.get('firmware', '')}: Fz {w.fz:.2f} N"
-                    ).replace("  ", " ")
+                    where = desc.get("device", getattr(self.ft, "port_name", ""))
+                    firmware = f" firmware {desc['firmware']}" if "firmware" in desc else ""
+                    report["ft_sensor"] = f"{self.ft_kind} {where}{firmware}: Fz {w.fz:.2f} N"
             except DeviceError as exc:
                 self._down[name] = str(exc)
                 report[name] = f"DOWN: {exc}"
@@ -316,7 +322,7 @@ class MelfaCellRobot(Robot):
         start = self._current()
         cmd = start.copy()
         trace: list[Wrench] = []
-        t0 = tick = time.monotonic()
+        t0 = tick = prev = time.monotonic()
         best_depth, best_t = -math.inf, t0
         max_force = 0.0
 
@@ -353,7 +359,9 @@ class MelfaCellRobot(Robot):
             if now - t0 > self.ins_timeout_s:
                 return result(False, f"insertion timed out at {depth:.2f} mm", depth)
             v_z = self.ins_speed * float(np.clip(1.0 - w.fz / f_push, -1.0, 1.0))
-            cmd[2] -= v_z * self.cycle_s
+            dt = min(now - prev, 5 * self.cycle_s)  # a late cycle must not jump the stroke
+            prev = now
+            cmd[2] -= v_z * dt
             cmd[0] = start[0] + w.fx / self.ins_k
             cmd[1] = start[1] + w.fy / self.ins_k
             self._exchange(cmd)
