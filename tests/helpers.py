@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import yaml
+from mcap.reader import make_reader
 
 from tests.conftest import CONNECTORS, SIM_CELL
 
@@ -27,3 +29,16 @@ def cell_copy(tmp_path: Path, robot_params: dict | None = None, **top) -> Path:
     data["robot"]["params"].update(robot_params or {})
     data.update(top)
     return write_yaml(tmp_path / "cell.yaml", data)
+
+
+def states_and_outcome(path):
+    """The states a cycle's log went through, and its outcome record."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        states, outcome = [], None
+        for _, channel, message in reader.iter_messages():
+            if channel.topic == "/cell/state":
+                states.append(json.loads(message.data)["dest"])
+            elif channel.topic == "/cell/outcome":
+                outcome = json.loads(message.data)
+    return states, outcome

@@ -2,27 +2,12 @@
 
 from __future__ import annotations
 
-import json
-
 import pytest
-from mcap.reader import make_reader
 
 from cell.runner import Runner
 from cell.sequence import STATES, mermaid_diagram
 from tests.conftest import CONNECTORS, SIM_CELL
-from tests.helpers import cell_copy, recipe_copy
-
-
-def states_and_outcome(path):
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        states, outcome = [], None
-        for _, channel, message in reader.iter_messages():
-            if channel.topic == "/cell/state":
-                states.append(json.loads(message.data)["dest"])
-            elif channel.topic == "/cell/outcome":
-                outcome = json.loads(message.data)
-    return states, outcome
+from tests.helpers import cell_copy, recipe_copy, states_and_outcome
 
 
 def assert_safe_ending(result, failed_state, cause_fragment):

@@ -347,8 +347,8 @@ class MelfaCellRobot(Robot):
                 )
             if depth >= stroke - self.depth_tol:
                 return result(True, "inserted", depth)
-            if depth > best_depth + 0.01:
-                best_depth, best_t = depth, now
+            if depth > best_depth + 0.01 or self.arm.lost:  # no reply: no evidence of a stall
+                best_depth, best_t = max(depth, best_depth), now
             elif now - best_t > self.stall_s:
                 return result(
                     False,

@@ -71,6 +71,7 @@ class GelSightMini(TactileSensor):
         self.frame_timeout_s = float(params.get("frame_timeout_s", 2.0))
         self.source: FrameSource | None = None
         self.reconnects = 0
+        self.last_error: str | None = None  # the failure that left the stream down
         self._t0 = time.monotonic()
 
     # -------------------------------------------------------------------- lifecycle
@@ -84,15 +85,25 @@ class GelSightMini(TactileSensor):
             self.source = None
 
     def health(self) -> dict[str, Any]:
+        """A live camera that failed is reopened and read once; a recording that failed
+        stays down (its frames are gone)."""
+        if self.last_error is not None and isinstance(self.source, CameraSource):
+            try:
+                self._read(latest=True)
+            except DeviceError:
+                pass
         src = self.source
-        return {
-            "ok": src is not None,
+        report: dict[str, Any] = {
+            "ok": src is not None and self.last_error is None,
             "device": f"GelSight Mini via OpenCV {cv2.__version__}: {self.source_spec}",
             "frames": src.delivered if src else 0,
             "dropped_frames": src.dropped if src else 0,
             "reconnects": self.reconnects,
             "mm_per_pixel": self.mm_per_pixel,
         }
+        if self.last_error is not None:
+            report["stream"] = f"DOWN: {self.last_error}"
+        return report
 
     # ------------------------------------------------------------------------ frames
     def _read(self, latest: bool) -> np.ndarray:
@@ -100,13 +111,18 @@ class GelSightMini(TactileSensor):
             self.connect()
         assert self.source is not None
         try:
-            raw = (self.source.latest if latest else self.source.read)(self.frame_timeout_s)
-        except DeviceError:
-            if not isinstance(self.source, CameraSource):
-                raise
-            self.reconnects += 1  # a live camera may come back; a recording does not
-            self.connect()
-            raw = self.source.latest(self.frame_timeout_s)
+            try:
+                raw = (self.source.latest if latest else self.source.read)(self.frame_timeout_s)
+            except DeviceError:
+                if not isinstance(self.source, CameraSource):
+                    raise
+                self.reconnects += 1  # a live camera may come back; a recording does not
+                self.connect()
+                raw = self.source.latest(self.frame_timeout_s)
+        except DeviceError as exc:
+            self.last_error = str(exc)
+            raise
+        self.last_error = None
         return crop_and_resize(raw, self.crop_fraction)
 
     def _frame(self, image: np.ndarray, kind) -> TactileFrame:
