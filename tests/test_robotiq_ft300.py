@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from cell.errors import DeviceError, DeviceTimeoutError
@@ -20,6 +22,14 @@ def connected(sim) -> RobotiqFT300:
     ft = RobotiqFT300(sim.port)
     ft.connect()
     return ft
+
+
+def poll_for(ft: RobotiqFT300, seconds: float) -> None:
+    """Read the wrench as a control loop does, for ``seconds``."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ft.wrench()
+        time.sleep(0.005)
 
 
 def test_start_command_is_the_manuals_frame():
@@ -60,16 +70,14 @@ def test_stopped_stream_is_a_timeout(sim):
     ft = connected(sim)
     sim.mode = "silent"
     with pytest.raises(DeviceTimeoutError, match="stream stopped"):
-        for _ in range(10):
-            ft.wrench()
+        poll_for(ft, 1.0)  # the last frame stays valid for the 0.2 s stream timeout only
 
 
 def test_corrupted_stream_is_bad_communication(sim):
     ft = connected(sim)
     sim.mode = "corrupt"
     with pytest.raises(DeviceError, match="bad communication"):
-        for _ in range(50):
-            ft.wrench()
+        poll_for(ft, 1.0)
 
 
 def test_no_stream_without_the_start_command_times_out(sim):
