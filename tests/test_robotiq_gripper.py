@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
@@ -104,3 +106,17 @@ def test_unplugged_adapter_is_a_device_error(sim):
     sim.unplug()
     with pytest.raises(DeviceError):
         g.status()
+
+
+def test_silence_for_a_second_faults_and_the_keepalive_prevents_it(sim):
+    quiet = RobotiqGripper(sim.port)
+    quiet.connect()
+    quiet.activate()
+    time.sleep(1.1)  # the manual: gFLT 9 after 1 s without communication
+    with pytest.raises(DeviceError, match="0x9: no communication"):
+        quiet.status()
+    quiet.activate()  # a new activation clears it
+    quiet.start_keepalive(0.2)
+    time.sleep(1.3)
+    assert quiet.status().fault == 0 and quiet.keepalive_error is None
+    quiet.close()

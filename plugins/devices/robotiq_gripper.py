@@ -6,11 +6,13 @@ Registers (Robotiq 2F instruction manual): commands from 1000 — byte 0 action 
 (gACT bit 0, gGTO bit 3, gSTA bits 4–5, gOBJ bits 6–7), byte 2 fault gFLT, byte 3 position
 request echo, byte 4 position gPO, byte 5 current gCU. The gripper faults with "no
 communication for 1 s" (gFLT 9) if it is not polled faster than 1 Hz: call :meth:`status`
-at least that often while it holds a part.
+at least that often: :meth:`start_keepalive` does so from a thread, sharing the bus under
+a lock with the caller's requests.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -86,23 +88,59 @@ class RobotiqGripper:
     def __init__(self, port: str, slave: int = 9, timeout_s: float = 0.1):
         self.bus = ModbusRTU(port, 115200, timeout_s)
         self.slave = slave
+        self._lock = threading.RLock()
+        self._keepalive: threading.Thread | None = None
+        self._keepalive_stop = threading.Event()
+        self.keepalive_error: str | None = None
 
     def connect(self) -> None:
         self.bus.open()
         self.status()  # answers, or raises DeviceTimeoutError naming the port and slave
 
     def close(self) -> None:
-        self.bus.close()
+        self.stop_keepalive()
+        with self._lock:
+            self.bus.close()
+
+    def start_keepalive(self, period_s: float = 0.2) -> None:
+        """Poll the status every ``period_s`` (< 1 s) so the gripper never faults for silence;
+        the first failure is kept in :attr:`keepalive_error` and ends the polling."""
+        self.stop_keepalive()
+        self._keepalive_stop.clear()
+        self.keepalive_error = None
+
+        def poll() -> None:
+            while not self._keepalive_stop.wait(period_s):
+                try:
+                    self.status()
+                except DeviceError as exc:
+                    self.keepalive_error = str(exc)
+                    return
+
+        self._keepalive = threading.Thread(target=poll, daemon=True)
+        self._keepalive.start()
+
+    def stop_keepalive(self) -> None:
+        if self._keepalive is not None:
+            self._keepalive_stop.set()
+            self._keepalive.join(1.0)
+            self._keepalive = None
+
+    def _write_command(self, payload: bytes) -> None:
+        with self._lock:
+            self.bus.write_registers(self.slave, COMMAND_REGISTER, payload)
 
     def status(self) -> GripperStatus:
-        st = GripperStatus.decode(self.bus.read_registers(self.slave, STATUS_REGISTER, 3))
+        with self._lock:
+            data = self.bus.read_registers(self.slave, STATUS_REGISTER, 3)
+        st = GripperStatus.decode(data)
         if st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
             raise DeviceError(f"gripper fault {st.fault:#x}: {st.fault_text()}")
         return st
 
     def activate(self, timeout_s: float = 5.0, poll_s: float = 0.05) -> GripperStatus:
-        self.bus.write_registers(self.slave, COMMAND_REGISTER, command_bytes(False, False))
-        self.bus.write_registers(self.slave, COMMAND_REGISTER, command_bytes(True, False))
+        self._write_command(command_bytes(False, False))
+        self._write_command(command_bytes(True, False))
         return self._wait(lambda s: s.activation_state == 3, timeout_s, poll_s, "activation")
 
     def move(
@@ -114,9 +152,7 @@ class RobotiqGripper:
         poll_s: float = 0.05,
     ) -> GripperStatus:
         """Move to ``position`` (0 open … 255 closed); returns the status when it stopped."""
-        self.bus.write_registers(
-            self.slave, COMMAND_REGISTER, command_bytes(True, True, position, speed, force)
-        )
+        self._write_command(command_bytes(True, True, position, speed, force))
         return self._wait(lambda s: s.object_state != 0, timeout_s, poll_s, "move")
 
     def grasp(self, speed: int = 255, force: int = 150) -> bool:

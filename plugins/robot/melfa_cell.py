@@ -143,6 +143,7 @@ class MelfaCellRobot(Robot):
             elif name == "gripper":
                 self.gripper.connect()
                 self.gripper.activate()
+                self.gripper.start_keepalive(self.gripper_poll_s)
             else:
                 self.ft.connect()
         except DeviceError as exc:

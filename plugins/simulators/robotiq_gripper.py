@@ -2,7 +2,10 @@
 
 Its failure modes are switchable: ``silent`` (no answer), ``corrupt`` (bad CRC), ``torn``
 (half a reply), a fault code, an object that slips out, and an unplugged adapter (the pty
-master closed). It answers only its own slave id, as a real RS-485 device does.
+master closed). Like the real 2F, an activated gripper that hears nothing for
+``comm_timeout_s`` (1 s) raises gFLT 9, which only a new activation clears (our model of
+the manual's "no communication during at least 1 second"). It answers only its own slave
+id, as a real RS-485 device does.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import os
 import select
 import struct
+import time
 from collections.abc import Callable
 
 from plugins.devices.modbus_rtu import crc16
@@ -36,6 +40,8 @@ class RobotiqSimulator(PtyDevice):
         self.fault = 0
         self.mode = "ok"
         self.polls_since_move = 0
+        self.comm_timeout_s = 1.0
+        self.last_request_t = time.monotonic()
         self.requests: list[bytes] = []
         self.start()
 
@@ -53,6 +59,8 @@ class RobotiqSimulator(PtyDevice):
         action = data[0]
         if not action & 0x01:
             self.sta, self.obj = 0, 0
+            if self.fault == 0x09:
+                self.fault = 0  # a new activation clears the communication fault
         elif self.sta == 0:
             self.sta = 1  # activating; done after the next poll
         if action & 0x08 and self.sta == 3:
@@ -92,6 +100,11 @@ class RobotiqSimulator(PtyDevice):
 
     def _handle(self, req: bytes) -> None:
         self.requests.append(req)
+        now = time.monotonic()
+        if self.sta == 3 and now - self.last_request_t >= self.comm_timeout_s and not self.fault:
+            self.fault = 0x09  # no communication for at least 1 s
+        if req[0] == self.slave:
+            self.last_request_t = now
         if req[0] != self.slave or self.mode == "silent" or crc16(req[:-2]) != req[-2:]:
             return  # not addressed to us, or damaged: a real RS-485 device stays silent
         fc = req[1]
