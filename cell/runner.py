@@ -119,6 +119,7 @@ class Runner:
         self.world: SimWorld | None = None
         self.loopback = None  # plugins.simulators.loopback_cell.LoopbackCell, or None
         self.declared_cell = self.cell
+        self.last_record = None  # the last cycle's CycleRecord (states, frames, insertion)
         f = self.cell.frames
         if self.cell.loopback is not None:
             from plugins.simulators.loopback_cell import LoopbackCell
@@ -208,6 +209,7 @@ class Runner:
             ).run()
         finally:
             logger.close_cycle()
+        self.last_record = record
         elapsed = time.perf_counter() - t0
         self._index(Path(path), run_id, started, record)
         est = record.estimate

@@ -138,6 +138,8 @@ class Cycle:
     def _grasp_from_jig(self) -> None:
         self._check_devices()
         f, safe_z = self.frames, self.frames.safe_height_mm
+        if self.p.robot.pose()[1] < safe_z:  # never leave the last station sideways
+            self._retract()
         jig = f.T_w_jig.to_se2()
         sensor_over_jig = jig @ f.T_ee_sensor.to_se2().inverse()
         self.p.robot.move_to(sensor_over_jig, safe_z)
@@ -276,6 +278,9 @@ class Cycle:
                 f"stiffness_insert: force limit breached, Fz {result.max_force_n:.1f} N > "
                 f"{limit:.0f} N"
             )
+        self.p.robot.release()  # leave the part in the hole
+        self._retract()
+        self._log_pose()
 
     def _safe(self) -> None:
         """Stop, retract, release; each step is tried even if an earlier one fails."""
@@ -290,6 +295,7 @@ class Cycle:
                 self.p.logger.event(self.now(), "error", f"safe: {label} failed: {exc}")
 
     def _retract(self) -> None:
+        """Straight up to the safe height, where the end effector is."""
         pose, _ = self.p.robot.pose()
         self.p.robot.move_to(pose, self.frames.safe_height_mm)
 

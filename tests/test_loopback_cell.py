@@ -3,6 +3,7 @@ happens when one simulator dies mid-cycle."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -10,7 +11,7 @@ import yaml
 
 from cell.runner import Runner
 from tests.conftest import CONNECTORS, ROOT
-from tests.helpers import states_and_outcome, write_yaml
+from tests.helpers import recipe_copy, states_and_outcome, write_yaml
 
 LOOPBACK = ROOT / "recipes" / "cells" / "melfa_rv4frl_loopback.yaml"
 
@@ -43,7 +44,7 @@ def test_loopback_cycle_inserts_over_the_real_protocols(tmp_path, connector, ft)
         moves = [p for p in lb.melfa.received if p.command == 1]
         assert len(moves) > 200  # one MXT MOVE per 3.5 ms controller cycle
         assert lb.feed.rendered >= 2  # the peg and the hole, rendered as the gel pressed them
-        assert lb.world.contact is not None and lb.world.contact.outcome.success
+        assert lb.world.last_contact is not None and lb.world.last_contact.outcome.success
     finally:
         runner.close()
     states, outcome = states_and_outcome(result.log)
@@ -96,3 +97,47 @@ def test_killed_simulator_ends_the_cycle_safe_and_the_next_reports_it_down(
     assert second.outcome == "failed" and second.failed_state == "grasp_from_jig", second.cause
     assert "down" in second.cause, second.cause
     assert second_s < 10.0  # reported, not hung
+
+
+def test_admittance_loop_holds_below_a_too_low_force_limit(tmp_path):
+    # USB-C's detents need 10 N; a 6 N limit makes the admittance loop push at 0.8 × 6 N,
+    # stall in the detents and report it, never crossing the limit.
+    recipe = recipe_copy(tmp_path, "usb_c", force_limit_n=6.0)
+    runner = Runner(recipe, loopback_cell(tmp_path), seed=3, log_dir=tmp_path)
+    try:
+        result = runner.run_cycle(0)
+        trace_max = max(w.fz for w in runner.last_record.insertion.trace)
+    finally:
+        runner.close()
+    assert result.failed_state == "stiffness_insert" and "jammed at" in result.cause, result.cause
+    assert trace_max <= 6.0
+
+
+def test_doctor_reports_every_loopback_device():
+    from tests.test_cli import cell
+
+    proc = cell("doctor", "--cell", LOOPBACK, "--json")
+    assert proc.returncode == 0, proc.stderr
+    reports = {r["role"]: r for r in json.loads(proc.stdout)}
+    robot = reports["robot"]["details"]
+    assert "MELFA CR800 at 127.0.0.1" in robot["arm"] and "gFLT 0" in robot["gripper"]
+    assert float(robot["wrench rate"].split()[0]) > 50  # the FT 300 streams at about 100 Hz
+    assert reports["sensor"]["ok"] and reports["estimator"]["ok"]
+
+
+def test_doctor_names_each_device_that_does_not_answer(tmp_path):
+    from tests.test_cli import cell
+
+    data = yaml.safe_load(LOOPBACK.read_text())
+    del data["loopback"]
+    data["sensor"]["params"]["source"] = str(tmp_path / "no-camera")
+    rp = data["robot"]["params"]
+    rp["port"] = 9  # UDP discard port on 127.0.0.1: nobody answers
+    rp["gripper"]["port"] = str(tmp_path / "ttyUSB0")
+    rp["ft_sensor"]["port"] = str(tmp_path / "ttyUSB1")
+    proc = cell("doctor", "--cell", write_yaml(tmp_path / "dead.yaml", data))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    text = " ".join(proc.stdout.split())
+    assert text.count("DOWN") >= 2
+    for fragment in ("no such camera", "no answer to 10 NULL packets", "ttyUSB0", "ttyUSB1"):
+        assert fragment in text, text

@@ -351,11 +351,12 @@ class MelfaCellRobot(Robot):
             if depth > best_depth + 0.01 or self.arm.lost:  # no reply: no evidence of a stall
                 best_depth, best_t = max(depth, best_depth), now
             elif now - best_t > self.stall_s:
+                stalled = f"no progress for {self.stall_s:.1f} s at Fz {w.fz:.1f} N"
+                if depth < 0.05:  # the tip never entered the lead-in
+                    cause = f"stopped on the hole face, the tip missed the chamfer: {stalled}"
+                    return result(False, cause, max(depth, 0.0) + 0.0)
                 return result(
-                    False,
-                    f"jammed at {depth:.2f} mm of {stroke:.2f} mm: no progress for "
-                    f"{self.stall_s:.1f} s at Fz {w.fz:.1f} N",
-                    depth,
+                    False, f"jammed at {depth:.2f} mm of {stroke:.2f} mm: {stalled}", depth
                 )
             if now - t0 > self.ins_timeout_s:
                 return result(False, f"insertion timed out at {depth:.2f} mm", depth)

@@ -113,6 +113,7 @@ class FolderSource(FrameSource):
         self.last: int = -1
 
     def _next_file(self) -> Path | None:
+        """The lowest-numbered frame after the last one read (None when there is none)."""
         best: tuple[int, Path] | None = None
         for p in self.folder.iterdir():
             if p.suffix.lower() not in IMAGE_SUFFIXES:
@@ -120,12 +121,13 @@ class FolderSource(FrameSource):
             n = _frame_number(p)
             if n is not None and n > self.last and (best is None or n < best[0]):
                 best = (n, p)
-        if best is None:
-            return None
+        return None if best is None else best[1]
+
+    def _take(self, path: Path) -> None:
+        n = _frame_number(path)
         if self.last >= 0:
-            self.dropped += best[0] - self.last - 1
-        self.last = best[0]
-        return best[1]
+            self.dropped += n - self.last - 1
+        self.last = n
 
     def read(self, timeout_s: float) -> np.ndarray:
         deadline = time.monotonic() + timeout_s
@@ -133,10 +135,14 @@ class FolderSource(FrameSource):
             path = self._next_file()
             if path is not None:
                 frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
-                if frame is None:
+                if frame is not None:
+                    self._take(path)
+                    self.delivered += 1
+                    return frame
+                # A followed frame may still be being written: retry it until the deadline.
+                if not self.follow or time.monotonic() > deadline:
+                    self._take(path)
                     raise TactileImageError(f"{path}: not a readable image")
-                self.delivered += 1
-                return frame
             if not self.follow:
                 raise DeviceError(f"{self.folder}: no more frames (after {self.delivered})")
             if time.monotonic() > deadline:

@@ -69,6 +69,7 @@ class LoopbackWorld(SimWorld):
     stop_stiffness_n_per_mm: float = 50.0
     grasp_tolerance_mm: float = 1.0
     contact: Contact | None = None
+    last_contact: Contact | None = None  # the cycle's insertion contact, kept after retract
     z_command_mm: float = 50.0
     lock: threading.Lock = field(default_factory=threading.Lock)
     _t0: float = field(default_factory=time.monotonic)
@@ -87,7 +88,7 @@ class LoopbackWorld(SimWorld):
         with self.lock:
             self._t0 = time.monotonic()
             self.clock_s = 0.0
-            self.contact = None
+            self.contact = self.last_contact = None
 
     # --------------------------------------------------------------- the arm (MELFA)
     def arm_moved(self, pose: list[float]) -> None:
@@ -108,6 +109,7 @@ class LoopbackWorld(SimWorld):
                 T_h_p = self.T_w_hole.inverse() @ self.T_w_ee @ self.peg_in_gripper
                 outcome = simulate_insertion(self.recipe, T_h_p, self.contact_params)
                 self.contact = Contact.from_outcome(self.recipe, outcome, T_h_p)
+                self.last_contact = self.contact
             depth = min(depth_cmd, self.contact.stop_depth_mm)
             self.z_ee_mm = -depth
             pose[2] = self.z_ee_mm + self.surface_z_mm
