@@ -188,7 +188,7 @@ def machine(
 
 @app.command()
 def calibrate(
-    model: str = typer.Option("mlp", help="gradient model to train"),
+    model: str = typer.Option("mlp", help="gradient model to train: lut, mlp (cnn: not built)"),
     frames: int = typer.Option(50, min=5, help="number of simulated 4 mm sphere presses"),
     seed: int = typer.Option(0, help="seed of press positions, depths and noise"),
     epochs: int = typer.Option(40, min=1),
@@ -198,10 +198,12 @@ def calibrate(
     import numpy as np
 
     from plugins.estimator import calibration
-    from plugins.estimator.gradient_models import WEIGHTS_DIR
+    from plugins.estimator.gradient_models import MODELS, NOT_BUILT, WEIGHTS_DIR
 
-    if model != "mlp":
-        _fail(f"calibration of {model!r} is not implemented yet (only 'mlp')")
+    if model in NOT_BUILT:
+        _fail(f"calibration of {model!r} is not implemented: {NOT_BUILT[model]}")
+    if model not in MODELS:
+        _fail(f"unknown gradient model {model!r}; known: {sorted(MODELS)}")
     with Progress(
         TextColumn("rendering presses"),
         BarColumn(),
@@ -224,7 +226,10 @@ def calibrate(
         f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
         f"(labels use the annotation)"
     )
-    trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
+    if model == "lut":
+        trained, mae = calibration.train_lut(data, background)
+    else:
+        trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
     path = output or WEIGHTS_DIR / f"{model}.npz"
     trained.save(path)
     out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
@@ -234,92 +239,190 @@ bench_app = typer.Typer(help="Seeded benchmarks on the simulated cell.", no_args
 app.add_typer(bench_app, name="bench")
 
 
-@bench_app.command("estimation")
-def bench_estimation(
-    connector: list[str] = typer.Option(
-        ["usb_c", "lightning", "audio_jack"], help="recipe names or files (repeatable)"
-    ),
-    poses: int = typer.Option(64, min=1, help="seeded poses per connector"),
-    seed: int = typer.Option(1000, help="dataset seed (not a tuning seed)"),
-    estimator: str = typer.Option("touch2insert", help="estimator plugin"),
-    cell: Path = typer.Option(Path("recipes/cells/sim.yaml"), help="cell config (sensor plugin)"),
-    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
-) -> None:
-    """Estimation error on seeded poses (Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°)."""
-    from cell.bench import estimation_benchmark, summarize_errors
-    from cell.recipe import load_cell, load_recipe
+def _bench_recipes(connector: list[str], recipe: list[Path]):
+    from cell.recipe import load_recipe
     from cell.runner import resolve_recipe
 
+    paths = [resolve_recipe(c) for c in connector] + list(recipe)
     try:
-        cell_cfg = load_cell(cell)
-        recipes = [load_recipe(resolve_recipe(c)) for c in connector]
+        return paths, [load_recipe(p) for p in paths]
     except CellError as exc:
         _fail(str(exc))
-    rows = {}
-    for recipe in recipes:
-        with Progress(
-            TextColumn(recipe.name),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            console=err,
-            transient=True,
-        ) as progress:
-            task = progress.add_task(recipe.name, total=poses)
-            res = estimation_benchmark(
-                recipe,
-                cell_cfg,
-                estimator,
-                poses,
-                seed,
-                progress=lambda i, task=task: progress.update(task, completed=i),
-            )
-        rows[recipe.name] = summarize_errors(res)
-    if json_out:
-        from cell import __version__
 
-        print(
-            json.dumps(
-                {
-                    "seed": seed,
-                    "poses": poses,
-                    "estimator": estimator,
-                    "software": __version__,
-                    "results": rows,
-                },
-                indent=2,
-            )
-        )
-        return
-    t = Table(
-        "connector",
-        "poses",
-        "failed",
-        "trans mean",
-        "trans std",
-        "trans p95",
-        "trans max",
-        "rot mean",
-        "rot p95",
-        "rot max",
-        "est. median",
-        "est. p95",
-        title=f"estimation, {estimator}, seed {seed} (mm, degrees, seconds)",
+
+def _bench_progress(label: str) -> Progress:
+    return Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
     )
-    for name, r in rows.items():
-        t.add_row(
-            name,
-            str(r["poses"]),
-            str(r["failed"]),
-            *(
-                f"{r[k]:.3f}"
-                for k in ("trans_mm_mean", "trans_mm_std", "trans_mm_p95", "trans_mm_max")
-            ),
-            *(f"{r[k]:.2f}" for k in ("rot_deg_mean", "rot_deg_p95", "rot_deg_max")),
-            f"{r['estimate_s_median']:.3f}",
-            f"{r['estimate_s_p95']:.3f}",
-        )
+
+
+def _bench_report(table, out_dir: Path | None, stem: str, json_out: bool, extra: dict) -> None:
+    from cell import __version__
+    from cell.benchmarks import fmt, write_outputs
+
+    written = write_outputs(table, out_dir, stem) if out_dir else []
+    if json_out:
+        doc = {"software": f"touch2insert {__version__}", **extra, **table.as_json()}
+        sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
+        return
+    from rich.markup import escape
+
+    t = Table(*table.columns, title=table.title)
+    for row in table.rows:
+        t.add_row(*(escape(fmt(row.get(c))) for c in table.columns))
     out.print(t)
+    for n in table.notes:
+        out.print(f"note: {n}")
+    for p in written:
+        out.print(f"wrote {p}")
+
+
+def _datasets(recipes, poses: int, seed: int):
+    import numpy as np
+
+    from cell.benchdata import paper_grid, touch_dataset
+
+    grid = paper_grid()  # a fixed subset (the same for every seed) when fewer poses are asked
+    keep = sorted(np.random.default_rng(512).permutation(len(grid))[:poses])
+    chosen = [grid[i] for i in keep]
+    datasets = []
+    with _bench_progress("rendering (cached)") as progress:
+        task = progress.add_task("render", total=len(recipes) * len(chosen))
+        for k, r in enumerate(recipes):
+            done = k * len(chosen)
+            datasets.append(
+                touch_dataset(
+                    r, chosen, seed, lambda i, d=done: progress.update(task, completed=d + i)
+                )
+            )
+    return datasets
+
+
+CONNECTOR_OPTION = typer.Option(
+    ["usb_c", "lightning", "audio_jack"], help="connector names in recipes/connectors (repeatable)"
+)
+RECIPE_OPTION = typer.Option([], help="extra recipe files to benchmark (repeatable)")
+
+
+@bench_app.command("estimation")
+def bench_estimation(
+    connector: list[str] = CONNECTOR_OPTION,
+    recipe: list[Path] = RECIPE_OPTION,
+    poses: int = typer.Option(512, min=1, max=512, help="poses of the paper's 512-pose grid"),
+    seed: int = typer.Option(1000, help="sensor-noise seed of the dataset (never tuned on)"),
+    method: list[str] = typer.Option(
+        ["touch2insert", "gt-height", "w/o-preprocess", "feature-match"],
+        help="methods (touch2insert runs once per --model)",
+    ),
+    model: list[str] = typer.Option(["mlp", "lut"], help="gradient models for touch2insert"),
+    out_dir: Path | None = typer.Option(None, "--out", help="write Markdown, CSV and figures"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°)."""
+    from cell.benchmarks import (
+        ESTIMATION_COLUMNS,
+        Table,
+        error_stats,
+        estimation_errors,
+        estimation_figures,
+        estimation_methods,
+        paper_cells,
+    )
+
+    _, recipes = _bench_recipes(connector, recipe)
+    datasets = _datasets(recipes, poses, seed)
+    table = Table(
+        f"Estimation (paper Table I): {len(datasets[0].poses)} poses, seed {seed}",
+        ESTIMATION_COLUMNS,
+    )
+    results = {}
+    for ds in datasets:
+        methods = estimation_methods(ds.recipe, model)
+        chosen = {k: f for k, f in methods.items() if k.split("[")[0] in method or k in method}
+        with _bench_progress(ds.recipe.name) as progress:
+            task = progress.add_task("estimate", total=len(chosen) * len(ds.poses))
+            for name, fn in chosen.items():
+                errs = estimation_errors(
+                    ds, fn, ds.recipe.symmetry_deg, lambda task=task: progress.advance(task)
+                )
+                results[(name, ds.recipe.name)] = errs
+                row = {"method": name, "connector": ds.recipe.name}
+                row.update(error_stats(errs, ds.recipe.symmetry_deg == 360))
+                row.update(paper_cells(name, ds.recipe.name))
+                table.rows.append(row)
+    table.notes += [
+        "trans mm, rot degrees (symmetry as the paper: round parts ignore rotation, USB-C and "
+        "Lightning modulo 180°), time s per estimate (both reconstructions + registration).",
+        "A failed estimate counts as a 10 mm / 180° miss.",
+        "gt-height: the rendered gel heights through the same filtering and registration.",
+        "feature-match stands in for EDTER + OmniGlue (OpenCV Canny + ORB + RANSAC).",
+    ]
+    if out_dir is not None:
+        for p in estimation_figures(out_dir, datasets, results, model[0]):
+            err.print(f"wrote {p}")
+    _bench_report(table, out_dir, "estimation", json_out, {"seed": seed, "poses": poses})
+
+
+@bench_app.command("reconstruction")
+def bench_reconstruction(
+    connector: list[str] = CONNECTOR_OPTION,
+    recipe: list[Path] = RECIPE_OPTION,
+    poses: int = typer.Option(16, min=1, max=512, help="hole frames per connector (grid)"),
+    seed: int = typer.Option(1000, help="sensor-noise seed of the dataset"),
+    model: list[str] = typer.Option(["lut", "mlp"], help="gradient models to compare"),
+    out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """Paper Table III: gradient MAE against the rendered ground truth, peg and hole."""
+    from cell.benchmarks import reconstruction_table
+
+    try:
+        from plugins.estimator.gradient_models import load_model
+
+        for m in model:
+            load_model(m)
+    except (CellError, NotImplementedError) as exc:
+        _fail(str(exc))
+    _, recipes = _bench_recipes(connector, recipe)
+    datasets = _datasets(recipes, poses, seed)
+    total = sum(len(d.poses) + 1 for d in datasets)
+    with _bench_progress("reconstruction") as progress:
+        task = progress.add_task("mae", total=total)
+        table = reconstruction_table(datasets, model, lambda: progress.advance(task))
+    _bench_report(table, out_dir, "reconstruction", json_out, {"seed": seed, "poses": poses})
+
+
+@bench_app.command("insertion")
+def bench_insertion(
+    connector: list[str] = CONNECTOR_OPTION,
+    recipe: list[Path] = RECIPE_OPTION,
+    cycles: int = typer.Option(100, min=1, help="cycles per connector and estimator"),
+    seed: int = typer.Option(0, help="seed of the hole perturbations"),
+    estimator: list[str] = typer.Option(["touch2insert", "oracle"], help="estimators"),
+    cell: Path = typer.Option(Path("recipes/cells/sim.yaml"), help="cell config"),
+    log_dir: Path = typer.Option(Path("logs/bench-insertion"), help="where the run logs go"),
+    out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """Paper Table II: insertion success and failure causes on the simulated cell."""
+    from cell.benchmarks import insertion_table
+
+    paths, _ = _bench_recipes(connector, recipe)
+    total = len(paths) * len(estimator) * cycles
+    with _bench_progress("insertion") as progress:
+        task = progress.add_task("cycles", total=total)
+        try:
+            table = insertion_table(
+                paths, cell, estimator, cycles, seed, log_dir, lambda: progress.advance(task)
+            )
+        except CellError as exc:
+            _fail(str(exc))
+    _bench_report(table, out_dir, "insertion", json_out, {"seed": seed, "cycles": cycles})
 
 
 @bench_app.command("logs")
@@ -332,7 +435,7 @@ def bench_logs(
     import statistics
     import tempfile
 
-    from cell.bench import generate_index, time_command
+    from cell.logbench import generate_index, time_command
 
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)

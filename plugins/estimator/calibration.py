@@ -17,9 +17,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 from torch import nn
 
-from plugins.estimator.gradient_models import MLPGradientModel, PixelMLP, mlp_features
+from plugins.estimator.gradient_models import (
+    LUTGradientModel,
+    MLPGradientModel,
+    PixelMLP,
+    mlp_features,
+)
 from plugins.sensor.noise import NoiseModel
 from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX, no_contact_image, render
 
@@ -168,3 +174,32 @@ def train_mlp(
         if log and (epoch % 10 == 0 or epoch == epochs - 1):
             log(f"epoch {epoch + 1}/{epochs}: L1 {mae:.4f} ({time.perf_counter() - t0:.0f} s)")
     return MLPGradientModel(module), mae
+
+
+def train_lut(
+    frames: list[CalibrationFrame], background: np.ndarray, bins: int = 32
+) -> tuple[LUTGradientModel, float]:
+    """Fill Yuan et al.'s table with the mean labelled gradient per colour bin (flat pixels
+    included); empty bins copy the nearest filled bin. Returns the model and its training MAE."""
+    sums = np.zeros((bins, bins, bins, 2))
+    counts = np.zeros((bins, bins, bins))
+    for f in frames:
+        idx = LUTGradientModel.bin_index(f.image, background, bins)[f.label_mask.ravel()]
+        g = np.stack([f.gx.ravel(), f.gy.ravel()], axis=1)[f.label_mask.ravel()]
+        np.add.at(sums, (idx[:, 0], idx[:, 1], idx[:, 2]), g)
+        np.add.at(counts, (idx[:, 0], idx[:, 1], idx[:, 2]), 1)
+    filled = counts > 0
+    table = np.zeros_like(sums)
+    table[filled] = sums[filled] / counts[filled][:, None]
+    empty = np.argwhere(~filled)
+    if len(empty):
+        full = np.argwhere(filled)
+        _, nearest = cKDTree(full).query(empty)
+        table[tuple(empty.T)] = table[tuple(full[nearest].T)]
+    model = LUTGradientModel(table)
+    errs = []
+    for f in frames:
+        gx, gy = model.predict(f.image, background)
+        m = f.label_mask
+        errs.append(np.abs(np.stack([gx[m] - f.gx[m], gy[m] - f.gy[m]])).mean())
+    return model, float(np.mean(errs))

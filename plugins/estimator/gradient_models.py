@@ -2,8 +2,10 @@
 
 One small interface (:class:`GradientModel`) so models drop into the estimator by name:
 ``mlp`` is the per-pixel MLP of Wang et al. (2021), 5 → 32 → 32 → 32 → 2 on
-(ΔR, ΔG, ΔB, x, y), where Δ is the image minus the no-contact background, as gs_sdk does.
-The paper's CNN (next issue) registers here under its own name.
+(ΔR, ΔG, ΔB, x, y), where Δ is the image minus the no-contact background, as gs_sdk does;
+``lut`` is the look-up table of Yuan et al. (2017): (ΔR, ΔG, ΔB) binned, each bin holding the
+mean gradient of the calibration pixels that fell in it (empty bins take the nearest filled
+one). The paper's CNN is not built yet (``cnn`` raises "not implemented").
 """
 
 from __future__ import annotations
@@ -112,12 +114,56 @@ class MLPGradientModel(GradientModel):
         return cls(module)
 
 
+class LUTGradientModel(GradientModel):
+    """Yuan et al.'s colour look-up table: ``table`` (B, B, B, 2) over ΔRGB in [−1, 1]."""
+
+    name = "lut"
+
+    def __init__(self, table: np.ndarray):
+        if table.ndim != 4 or table.shape[3] != 2 or len(set(table.shape[:3])) != 1:
+            raise EstimationError(f"LUT must be (B, B, B, 2), got {table.shape}")
+        self.table = table.astype(np.float32)
+        self.bins = table.shape[0]
+
+    @staticmethod
+    def bin_index(image: np.ndarray, background: np.ndarray, bins: int) -> np.ndarray:
+        """Per-pixel bin indices (H*W, 3) of the colour difference."""
+        diff = (image.astype(np.float32) - background.astype(np.float32)) / 255.0
+        idx = np.floor((diff.reshape(-1, 3) + 1.0) * 0.5 * bins).astype(np.int64)
+        return np.clip(idx, 0, bins - 1)
+
+    def predict(self, image, background):
+        if image.shape != background.shape:
+            raise EstimationError(
+                f"image {image.shape} and background {background.shape} differ in shape"
+            )
+        idx = self.bin_index(image, background, self.bins)
+        out = self.table[idx[:, 0], idx[:, 1], idx[:, 2]]
+        h, w = image.shape[:2]
+        return out[:, 0].reshape(h, w).astype(np.float64), out[:, 1].reshape(h, w).astype(
+            np.float64
+        )
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, table=self.table)
+
+    @classmethod
+    def load(cls, path: Path) -> LUTGradientModel:
+        try:
+            return cls(np.load(path)["table"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise EstimationError(f"{path}: cannot read LUT ({exc})") from exc
+
+
 #: Gradient models by name; each has shipped weights ``weights/<name>.npz``.
-MODELS: dict[str, type[GradientModel]] = {"mlp": MLPGradientModel}
+MODELS: dict[str, type[GradientModel]] = {"mlp": MLPGradientModel, "lut": LUTGradientModel}
+NOT_BUILT = {"cnn": "the paper's ResNet-style CNN is not implemented yet (issue 3)"}
 
 
 def load_model(name: str, path: Path | None = None) -> GradientModel:
     """Load a gradient model by name, from ``path`` or the shipped weights."""
+    if name in NOT_BUILT:
+        raise NotImplementedError(f"gradient model {name!r}: {NOT_BUILT[name]}")
     if name not in MODELS:
         raise EstimationError(f"unknown gradient model {name!r}; known: {sorted(MODELS)}")
     path = path or WEIGHTS_DIR / f"{name}.npz"

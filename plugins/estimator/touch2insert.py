@@ -17,6 +17,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame, check_params
 from cell.errors import EstimationError
 from plugins.estimator import filtering
@@ -49,13 +51,20 @@ class Touch2InsertEstimator(Estimator):
 
     def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
         """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
-        proc = self.recipe.process
-        peg_h = filtering.peg_relative_height(
+        return self.clouds_from_heights(
             self.reconstructor.height_mm(peg.image, background.image, peg.mm_per_pixel),
-            peg.mm_per_pixel,
-            self.level_sigma_mm,
+            self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel),
+            peg,
+            hole,
         )
-        hole_h = self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel)
+
+    def clouds_from_heights(
+        self, peg_raw: np.ndarray, hole_raw: np.ndarray, peg: TactileFrame, hole: TactileFrame
+    ):
+        """Step 2 on given indentation maps (H, W) in mm: relative heights and 2-D clouds."""
+        proc = self.recipe.process
+        peg_h = filtering.peg_relative_height(peg_raw, peg.mm_per_pixel, self.level_sigma_mm)
+        hole_h = hole_raw
         peg_pts = filtering.threshold_points(
             filtering.height_to_points(peg_h, peg.mm_per_pixel), proc.z_threshold_mm
         )
@@ -79,8 +88,12 @@ class Touch2InsertEstimator(Estimator):
         if background is None:
             raise EstimationError("touch2insert needs the sensor's no-contact background frame")
         t0 = time.perf_counter()
+        clouds = self.filtered_clouds(peg, hole, background)
+        return self.register(*clouds, t0, f"touch2insert[{self.model_name}]")
+
+    def register(self, peg_h, hole_h, peg_pts, hole_pts, t0: float, method: str) -> Estimate:
+        """Step 3: multi-start ICP of the filtered clouds into an :class:`Estimate`."""
         proc = self.recipe.process
-        peg_h, hole_h, peg_pts, hole_pts = self.filtered_clouds(peg, hole, background)
         if len(peg_pts) < 10:
             raise EstimationError(f"only {len(peg_pts)} peg points above z_threshold_mm")
         if len(hole_pts) < 10:
@@ -110,7 +123,7 @@ class Touch2InsertEstimator(Estimator):
             inlier_ratio=float(best.inlier_ratio),
             margin=float(margin),
             ambiguous=bool(margin < self.ambiguity_margin),
-            method=f"touch2insert[{self.model_name}]",
+            method=method,
             elapsed_s=time.perf_counter() - t0,
             peg_points_mm=peg_pts,
             hole_points_mm=hole_pts,

@@ -1,0 +1,413 @@
+"""The paper's three tables as benchmarks: reconstruction (III), estimation (I), insertion (II).
+
+Each returns a :class:`Table` (rows of named cells, the paper's numbers beside ours) that
+:func:`write_outputs` turns into Markdown and CSV files; the CLI prints it and ``--json``
+dumps it. Datasets come from :mod:`cell.benchdata` (seeded, cached). Nothing here is tuned
+on these poses: the estimator's parameters come from the recipes, fixed beforehand.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.benchdata import TouchDataset
+from cell.contracts import PluginContext
+from cell.errors import CellError
+from cell.geometry import SE2, pose_error
+from plugins.estimator.gradient_models import load_model
+from plugins.sensor.taxim_sensor import MM_PER_PIXEL
+
+#: Paper Table III (MLP, CNN): MAE Gx, Gy (mm/pixel), θx, θy (degrees).
+PAPER_RECONSTRUCTION = {
+    ("audio_jack", "peg"): ((0.003, 0.004, 0.146, 0.203), (0.002, 0.001, 0.077, 0.069)),
+    ("audio_jack", "hole"): ((0.008, 0.010, 0.436, 0.547), (0.007, 0.006, 0.362, 0.326)),
+    ("lightning", "peg"): ((0.005, 0.007, 0.274, 0.369), (0.004, 0.003, 0.196, 0.177)),
+    ("lightning", "hole"): ((0.009, 0.011, 0.487, 0.601), (0.008, 0.007, 0.450, 0.407)),
+    ("usb_c", "peg"): ((0.008, 0.010, 0.457, 0.560), (0.007, 0.007, 0.400, 0.374)),
+    ("usb_c", "hole"): ((0.009, 0.011, 0.524, 0.609), (0.010, 0.009, 0.572, 0.521)),
+}
+#: Paper Table I: mean (std) translation mm, rotation degrees (None: round part).
+PAPER_ESTIMATION = {
+    ("feature-match", "audio_jack"): ((0.78, 0.39), None),
+    ("feature-match", "lightning"): ((2.25, 1.74), (31.64, 33.45)),
+    ("feature-match", "usb_c"): ((2.42, 2.13), (28.29, 28.4)),
+    ("w/o-preprocess", "audio_jack"): ((3.6, 1.21), None),
+    ("w/o-preprocess", "lightning"): ((3.68, 1.05), (44.56, 30.73)),
+    ("w/o-preprocess", "usb_c"): ((3.5, 1.20), (45.47, 30.82)),
+    ("touch2insert", "audio_jack"): ((0.56, 0.23), None),
+    ("touch2insert", "lightning"): ((0.78, 0.30), (4.36, 4.44)),
+    ("touch2insert", "usb_c"): ((0.60, 0.26), (2.43, 2.14)),
+}
+#: Paper Table II: real-robot insertion successes out of 20.
+PAPER_INSERTION = {"audio_jack": (19, 20), "lightning": (20, 20), "usb_c": (13, 20)}
+
+
+@dataclass
+class Table:
+    """A benchmark table: ``columns`` name the cells of every row (a dict)."""
+
+    title: str
+    columns: list[str]
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "title": self.title,
+            "columns": self.columns,
+            "rows": self.rows,
+            "notes": self.notes,
+        }
+
+
+def fmt(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    if isinstance(value, float):
+        return f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"
+    return str(value)
+
+
+def markdown(table: Table) -> str:
+    lines = [f"### {table.title}", "", "| " + " | ".join(table.columns) + " |"]
+    lines.append("|" + "---|" * len(table.columns))
+    for row in table.rows:
+        lines.append("| " + " | ".join(fmt(row.get(c)) for c in table.columns) + " |")
+    lines += [""] + [f"- {n}" for n in table.notes]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(table: Table, folder: Path, stem: str) -> list[Path]:
+    """``stem.md`` and ``stem.csv`` in ``folder``; returns the paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    md, cs = folder / f"{stem}.md", folder / f"{stem}.csv"
+    md.write_text(markdown(table))
+    with cs.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=table.columns)
+        w.writeheader()
+        for row in table.rows:
+            w.writerow({c: row.get(c) for c in table.columns})
+    return [md, cs]
+
+
+# ------------------------------------------------------------------ Table III: reconstruction
+
+
+def gradient_mae(pred_gx, pred_gy, true_gx, true_gy) -> tuple[float, float, float, float]:
+    """MAE over all H×W pixels of G (mm/pixel) and θ = arctan(G) (degrees), as the paper.
+
+    Inputs are px/px (= mm/mm); G in mm/pixel is that times the pixel size.
+    """
+    g = [a * MM_PER_PIXEL for a in (pred_gx, pred_gy, true_gx, true_gy)]
+    th = [np.degrees(np.arctan(a)) for a in g]
+    return (
+        float(np.mean(np.abs(g[0] - g[2]))),
+        float(np.mean(np.abs(g[1] - g[3]))),
+        float(np.mean(np.abs(th[0] - th[2]))),
+        float(np.mean(np.abs(th[1] - th[3]))),
+    )
+
+
+def reconstruction_table(
+    datasets: list[TouchDataset], models: list[str], progress: Callable[[], None] | None = None
+) -> Table:
+    """MAE of each gradient model on the peg and every hole frame of each dataset."""
+    loaded = {m: load_model(m) for m in models}
+    cols = ["connector", "part", "model", "frames", "Gx", "Gy", "θx", "θy"]
+    cols += ["paper MLP Gx", "paper MLP θx", "paper CNN Gx", "paper CNN θx"]
+    table = Table("Reconstruction (paper Table III): MAE over all pixels", cols)
+    for ds in datasets:
+        bg = ds.background().image
+        for part in ("peg", "hole"):
+            errs = {m: [] for m in models}
+            idx = [0] if part == "peg" else range(len(ds.poses))
+            for i in idx:
+                frame = ds.frames(i)[0 if part == "peg" else 1]
+                for m, model in loaded.items():
+                    gx, gy = model.predict(frame.image, bg)
+                    errs[m].append(gradient_mae(gx, gy, frame.truth.grad_x, frame.truth.grad_y))
+                if progress:
+                    progress()
+            paper = PAPER_RECONSTRUCTION.get((ds.recipe.name, part))
+            for m in models:
+                e = np.mean(errs[m], axis=0)
+                row = dict(zip(["Gx", "Gy", "θx", "θy"], map(float, e), strict=True))
+                row.update(connector=ds.recipe.name, part=part, model=m, frames=len(errs[m]))
+                if paper:
+                    row.update(
+                        {
+                            "paper MLP Gx": paper[0][0],
+                            "paper MLP θx": paper[0][2],
+                            "paper CNN Gx": paper[1][0],
+                            "paper CNN θx": paper[1][2],
+                        }
+                    )
+                table.rows.append(row)
+    table.notes.append(
+        "G in mm/pixel and θ = arctan(G) in degrees over all H×W pixels, as the paper defines "
+        "them; ground truth is the deformed gel Taxim rendered. Paper numbers: real sensor."
+    )
+    return table
+
+
+# ------------------------------------------------------------------ Table I: estimation
+
+
+@dataclass
+class PoseError:
+    trans_mm: float
+    rot_deg: float
+    seconds: float
+    failed: str = ""
+    estimate: SE2 | None = None
+
+
+def _t2i(recipe, model: str):
+    from plugins.estimator.touch2insert import Touch2InsertEstimator
+
+    return Touch2InsertEstimator({"gradient_model": model}, PluginContext(recipe, 0, None))
+
+
+def estimation_methods(recipe, models: list[str]) -> dict[str, Callable]:
+    """Method name → f(peg, hole, background) → T_sp_sh. GT uses the rendered gel heights."""
+    from plugins.estimator import baselines
+
+    methods: dict[str, Callable] = {}
+    for m in models:
+        est = _t2i(recipe, m)
+        methods[f"touch2insert[{m}]"] = lambda p, h, b, est=est: est.estimate(p, h, b).T_sp_sh
+    gt = _t2i(recipe, models[0])
+
+    def ground_truth(p, h, b):
+        clouds = gt.clouds_from_heights(p.truth.gel_height_mm, h.truth.gel_height_mm, p, h)
+        return gt.register(*clouds, time.perf_counter(), "gt-height").T_sp_sh
+
+    methods["gt-height"] = ground_truth
+    recon = gt.reconstructor
+
+    def heights(p, h, b):
+        return (
+            recon.height_mm(p.image, b.image, p.mm_per_pixel),
+            recon.height_mm(h.image, b.image, h.mm_per_pixel),
+        )
+
+    methods["w/o-preprocess"] = lambda p, h, b: baselines.without_preprocess(
+        *heights(p, h, b), p.mm_per_pixel
+    )
+    methods["feature-match"] = lambda p, h, b: baselines.feature_match(
+        *heights(p, h, b), p.mm_per_pixel
+    )
+    return methods
+
+
+def estimation_errors(
+    ds: TouchDataset,
+    method: Callable,
+    symmetry,
+    progress: Callable[[], None] | None = None,
+) -> list[PoseError]:
+    bg = ds.background()
+    out = []
+    for i, truth in enumerate(ds.poses):
+        peg, hole = ds.frames(i)
+        t0 = time.perf_counter()
+        try:
+            est = method(peg, hole, bg)
+        except (CellError, ValueError) as exc:  # a failed estimate is a data point
+            out.append(PoseError(math.nan, math.nan, time.perf_counter() - t0, str(exc)))
+        else:
+            et, er = pose_error(est, truth, symmetry)
+            out.append(PoseError(et, er, time.perf_counter() - t0, "", est))
+        if progress:
+            progress()
+    return out
+
+
+def error_stats(errors: list[PoseError], round_part: bool) -> dict[str, Any]:
+    """Mean, std, p95, worst; a failed pose counts as a miss of 10 mm / 180° (stated)."""
+    t = np.array([10.0 if e.failed else e.trans_mm for e in errors])
+    a = np.array([180.0 if e.failed else e.rot_deg for e in errors])
+    s = np.array([e.seconds for e in errors])
+    row = {
+        "poses": len(errors),
+        "failed": sum(bool(e.failed) for e in errors),
+        "trans mean": float(t.mean()),
+        "trans std": float(t.std()),
+        "trans p95": float(np.percentile(t, 95)),
+        "trans worst": float(t.max()),
+        "time median": float(np.median(s)),
+        "time p95": float(np.percentile(s, 95)),
+    }
+    if not round_part:
+        row.update(
+            {
+                "rot mean": float(a.mean()),
+                "rot std": float(a.std()),
+                "rot p95": float(np.percentile(a, 95)),
+                "rot worst": float(a.max()),
+            }
+        )
+    return row
+
+
+ESTIMATION_COLUMNS = [
+    "method",
+    "connector",
+    "poses",
+    "failed",
+    "trans mean",
+    "trans std",
+    "trans p95",
+    "trans worst",
+    "rot mean",
+    "rot std",
+    "rot p95",
+    "rot worst",
+    "time median",
+    "time p95",
+    "paper trans",
+    "paper rot",
+]
+
+
+def paper_cells(method: str, connector: str) -> dict[str, str]:
+    key = "touch2insert" if method.startswith("touch2insert") else method
+    paper = PAPER_ESTIMATION.get((key, connector))
+    if paper is None:
+        return {}
+    (tm, ts), rot = paper
+    return {
+        "paper trans": f"{tm} ({ts})",
+        "paper rot": "—" if rot is None else f"{rot[0]} ({rot[1]})",
+    }
+
+
+def estimation_figures(
+    folder: Path,
+    datasets: list[TouchDataset],
+    results: dict[tuple[str, str], list[PoseError]],
+    model: str,
+) -> list[Path]:
+    """Error histograms per connector, and touch2insert's best and worst registration
+    overlays (peg red, moved by the estimate; hole blue), like the paper's Fig. 5 and 6."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ds in datasets:
+        name = ds.recipe.name
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        bins = np.logspace(-3, 1.2, 40)
+        for (method, conn), errs in results.items():
+            if conn == name:
+                t = [10.0 if e.failed else max(e.trans_mm, 1e-3) for e in errs]
+                ax.hist(t, bins=bins, histtype="step", label=method)
+        ax.set_xscale("log")
+        ax.set_xlabel("translation error (mm)")
+        ax.set_ylabel("poses")
+        ax.set_title(f"{name}: {len(ds.poses)} poses")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        paths.append(folder / f"hist_{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+        errs = results.get((f"touch2insert[{model}]", name))
+        if not errs:
+            continue
+        ok = [i for i, e in enumerate(errs) if not e.failed]
+        if not ok:
+            continue
+        est = _t2i(ds.recipe, model)
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+        bg = ds.background()
+        for ax, (label, i) in zip(
+            axes,
+            (
+                ("best", min(ok, key=lambda i: errs[i].trans_mm)),
+                ("worst", max(ok, key=lambda i: errs[i].trans_mm)),
+            ),
+            strict=True,
+        ):
+            peg, hole = ds.frames(i)
+            e = est.estimate(peg, hole, bg)
+            moved = e.T_sp_sh.apply(e.peg_points_mm)
+            ax.scatter(*e.hole_points_mm.T, s=1, c="tab:blue", label="hole")
+            ax.scatter(*moved.T, s=1, c="tab:red", label="peg (estimate)")
+            ax.set_aspect("equal")
+            ax.invert_yaxis()
+            ax.set_title(
+                f"{label}: pose {i}, {errs[i].trans_mm:.3f} mm, {errs[i].rot_deg:.2f}°", fontsize=9
+            )
+        axes[0].legend(fontsize=7, markerscale=6)
+        fig.tight_layout()
+        paths.append(folder / f"overlay_{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+# ------------------------------------------------------------------ Table II: insertion
+
+
+def insertion_table(
+    recipe_paths: list[Path],
+    cell_path: Path,
+    estimators: list[str],
+    cycles: int,
+    seed: int,
+    log_dir: Path,
+    progress: Callable[[], None] | None = None,
+) -> Table:
+    """Success rate and failure causes over ``cycles`` seeded cycles per connector."""
+    from cell.runner import Runner, cause_category
+
+    cols = ["connector", "estimator", "cycles", "success", "rate %", "failure causes"]
+    cols += ["median estimate s", "paper (real robot)"]
+    table = Table("Insertion (paper Table II): simulated cell, real-robot protocol", cols)
+    for path in recipe_paths:
+        for name in estimators:
+            runner = Runner(path, cell_path, seed=seed, estimator=name, log_dir=log_dir)
+            try:
+                results = []
+                for i in range(cycles):
+                    results.append(runner.run_cycle(i))
+                    if progress:
+                        progress()
+            finally:
+                runner.close()
+            causes: dict[str, int] = {}
+            for r in results:
+                if r.outcome != "success":
+                    causes[cause_category(r.cause)] = causes.get(cause_category(r.cause), 0) + 1
+            ok = sum(r.outcome == "success" for r in results)
+            est_t = [r.estimate_s for r in results if r.estimate_s is not None]
+            paper = PAPER_INSERTION.get(runner.recipe.name)
+            label = f"{name} (ORACLE)" if runner.estimator.is_oracle else name
+            table.rows.append(
+                {
+                    "connector": runner.recipe.name,
+                    "estimator": label,
+                    "cycles": cycles,
+                    "success": ok,
+                    "rate %": 100.0 * ok / cycles,
+                    "failure causes": "; ".join(f"{n} × {c}" for c, n in causes.items()) or "—",
+                    "median estimate s": float(np.median(est_t)) if est_t else None,
+                    "paper (real robot)": f"{paper[0]}/{paper[1]}" if paper else "—",
+                }
+            )
+    table.notes.append(
+        "Hole perturbed per cycle: Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)° (the paper's "
+        "real-robot protocol), seeded by (seed, cycle). Outcomes from the contact model."
+    )
+    return table
