@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -96,13 +97,62 @@ def test_calibrate_retrains_a_loadable_mlp(tmp_path):
     assert gx.shape == (240, 320) and np.isfinite(gx).all()
 
 
-def test_bench_estimation_json_reports_every_statistic():
-    proc = cell(
-        "bench", "estimation", "--connector", "lightning", "--poses", "2", "--seed", "5", "--json"
+def bench(tmp_path, *args):
+    """``cell bench ...`` with the dataset cache in ``tmp_path``."""
+    import os
+
+    env = {**os.environ, "TOUCH2INSERT_CACHE": str(tmp_path / "cache")}
+    return subprocess.run(
+        [*CELL, "bench", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
+
+
+def test_bench_estimation_json_reports_every_statistic_beside_the_paper(tmp_path):
+    args = ["estimation", "--connector", "lightning", "--poses", "2", "--seed", "5"]
+    args += ["--method", "touch2insert", "--method", "gt-height", "--model", "mlp", "--json"]
+    proc = bench(tmp_path, *args)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    row = doc["results"]["lightning"]
-    assert doc["seed"] == 5 and row["poses"] == 2 and row["failed"] == 0
-    assert 0 <= row["trans_mm_mean"] < 1.0 and row["trans_mm_max"] >= row["trans_mm_mean"]
-    assert row["estimate_s_median"] > 0
+    rows = {r["method"]: r for r in doc["rows"]}
+    assert doc["seed"] == 5 and doc["software"].startswith("touch2insert")
+    row = rows["touch2insert[mlp]"]
+    assert row["poses"] == 2 and row["failed"] == 0 and row["paper trans"] == "0.78 (0.3)"
+    assert 0 <= row["trans mean"] < 1.0 and row["trans worst"] >= row["trans mean"]
+    assert row["time median"] > 0 and "rot p95" in row
+    assert rows["gt-height"]["trans mean"] < 0.3  # the registration alone, on true heights
+    again = bench(tmp_path, *args)  # the second run reads the cached renders
+    assert [r["trans mean"] for r in json.loads(again.stdout)["rows"]] == [
+        r["trans mean"] for r in doc["rows"]
+    ]
+
+
+def test_bench_reconstruction_writes_markdown_and_csv(tmp_path):
+    proc = bench(
+        tmp_path, "reconstruction", "--connector", "usb_c", "--poses", "1", "--out", tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((tmp_path / "reconstruction.csv").open()))
+    assert {(r["part"], r["model"]) for r in rows} == {
+        (p, m) for p in ("peg", "hole") for m in ("lut", "mlp")
+    }
+    assert all(0 < float(r["Gx"]) < 0.05 and float(r["paper MLP Gx"]) > 0 for r in rows)
+    assert "| usb_c | peg |" in (tmp_path / "reconstruction.md").read_text()
+
+
+def test_bench_insertion_labels_the_oracle_and_counts_causes(tmp_path):
+    args = ["insertion", "--connector", "audio_jack", "--cycles", "1", "--estimator", "oracle"]
+    proc = bench(tmp_path, *args, "--log-dir", tmp_path / "logs", "--json")
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout)["rows"]
+    assert row["estimator"] == "oracle (ORACLE)" and row["cycles"] == 1
+    assert row["success"] == 1 and row["paper (real robot)"] == "19/20"
+
+
+def test_calibrating_the_cnn_says_not_implemented():
+    proc = cell("calibrate", "--model", "cnn")
+    assert proc.returncode == 2 and "not implemented" in proc.stderr

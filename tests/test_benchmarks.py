@@ -1,0 +1,100 @@
+"""Benchmark building blocks: the paper grid, the cached dataset, LUT, baselines, primitives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cell.benchdata import paper_grid, touch_dataset
+from cell.benchmarks import gradient_mae
+from cell.geometry import SE2
+from plugins.estimator import baselines, primitives
+from plugins.estimator.gradient_models import LUTGradientModel, load_model
+
+
+def test_paper_grid_is_the_512_poses_of_table_one():
+    grid = paper_grid()
+    assert len(grid) == 512 and len({(p.x_mm, p.y_mm, p.theta_deg) for p in grid}) == 512
+    assert {p.x_mm for p in grid} == {-4, -3, -2, -1, 1, 2, 3, 4}
+    assert {p.theta_deg for p in grid} == set(range(0, 360, 45))
+
+
+def test_dataset_cache_hit_gives_identical_noisy_frames(tmp_path, monkeypatch, recipes):
+    monkeypatch.setenv("TOUCH2INSERT_CACHE", str(tmp_path))
+    poses = [SE2(1.0, -2.0, 45.0)]
+    first = touch_dataset(recipes["audio_jack"], poses, seed=3)
+    (cached,) = tmp_path.glob("audio_jack-*.npz")
+    second = touch_dataset(recipes["audio_jack"], poses, seed=3)
+    p1, h1 = first.frames(0)
+    p2, h2 = second.frames(0)
+    assert np.array_equal(h1.image, h2.image) and np.array_equal(p1.image, p2.image)
+    assert h1.truth.T_s_part == poses[0] and h1.truth.gel_height_mm.max() > 0.3
+    other_seed = touch_dataset(recipes["audio_jack"], poses, seed=4)
+    assert not np.array_equal(other_seed.frames(0)[1].image, h1.image)  # noise follows the seed
+    cached.write_bytes(b"torn")  # a damaged cache is re-rendered, never trusted
+    assert np.array_equal(
+        touch_dataset(recipes["audio_jack"], poses, seed=3).frames(0)[1].image, h1.image
+    )
+
+
+def test_gradient_mae_is_zero_on_truth_and_uses_mm_per_pixel():
+    g = np.full((4, 4), 0.5)
+    assert gradient_mae(g, g, g, g) == (0.0, 0.0, 0.0, 0.0)
+    gx, gy, tx, ty = gradient_mae(g, g, 0 * g, 0 * g)
+    assert gx == pytest.approx(0.5 * 18.88 / 320) and tx == pytest.approx(np.degrees(np.arctan(gx)))
+
+
+def test_lut_round_trips_and_reads_its_bins(tmp_path):
+    table = np.zeros((8, 8, 8, 2), np.float32)
+    table[4, 4, 4] = (0.0, 0.0)
+    table[6, 4, 4] = (0.3, -0.2)  # red +155 grey levels: (155/255 + 1) / 2 × 8 → bin 6
+    lut = LUTGradientModel(table)
+    bg = np.full((2, 2, 3), 100, np.uint8)
+    img = bg.copy()
+    img[0, 0, 0] = 255
+    gx, gy = lut.predict(img, bg)
+    assert gx[0, 0] == pytest.approx(0.3) and gy[0, 0] == pytest.approx(-0.2) and gx[1, 1] == 0
+    lut.save(tmp_path / "lut.npz")
+    assert np.array_equal(LUTGradientModel.load(tmp_path / "lut.npz").table, lut.table)
+    with pytest.raises(Exception, match=r"\(B, B, B, 2\)"):
+        LUTGradientModel(np.zeros((8, 8, 2)))
+
+
+def test_shipped_lut_loads_and_cnn_is_not_implemented():
+    assert load_model("lut").bins == 32
+    with pytest.raises(NotImplementedError, match="not implemented"):
+        load_model("cnn")
+
+
+def l_shape(T: SE2, sign: float) -> np.ndarray:
+    """An L-shaped 1 mm bump (sign +1) or recess (−1) at pose T, (240, 320) mm."""
+    rows, cols = np.mgrid[0:240, 0:320]
+    mpp = 18.88 / 320
+    x, y = (cols - 159.5) * mpp, (rows - 119.5) * mpp
+    c, s = np.cos(np.radians(T.theta_deg)), np.sin(np.radians(T.theta_deg))
+    u = c * (x - T.x_mm) + s * (y - T.y_mm)
+    v = -s * (x - T.x_mm) + c * (y - T.y_mm)
+    inside = ((np.abs(u) < 3) & (np.abs(v) < 0.8)) | (
+        (np.abs(u - 2.2) < 0.8) & (np.abs(v - 1.5) < 2.3)
+    )
+    return sign * inside.astype(float)
+
+
+@pytest.mark.parametrize("truth", [SE2(1.0, -0.5, 0.0), SE2(0.0, 0.0, 30.0)])
+def test_feature_match_maps_pixels_to_the_sensor_frame(truth):
+    est = baselines.feature_match(l_shape(SE2(), 1.0), l_shape(truth, -1.0), 18.88 / 320)
+    assert abs(est.x_mm - truth.x_mm) < 0.2 and abs(est.y_mm - truth.y_mm) < 0.2
+    assert abs(est.theta_deg - truth.theta_deg) < 1.0
+
+
+def test_without_preprocess_registers_raw_clouds_background_included():
+    peg = l_shape(SE2(), 1.0)
+    same = baselines.without_preprocess(peg, -peg, 18.88 / 320)
+    assert abs(same.x_mm) < 0.05 and abs(same.y_mm) < 0.05 and abs(same.theta_deg) < 0.5
+
+
+@pytest.mark.parametrize("kind", primitives.KINDS)
+def test_every_primitive_is_a_pressable_height_map(kind):
+    h = primitives.primitive_height_map(kind, np.random.default_rng(1))
+    assert h.shape == (240, 320) and np.isfinite(h).all()
+    assert h.min() == 0.0 and h.max() > 0.2
