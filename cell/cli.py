@@ -186,50 +186,69 @@ def machine(
         sys.stdout.write(text)
 
 
+def _render_progress(label: str, total: int, render):
+    """Run ``render(progress_callback)`` under a progress bar on stderr."""
+    with Progress(
+        TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=err
+    ) as progress:
+        task = progress.add_task("render", total=total)
+        return render(lambda i: progress.update(task, completed=i))
+
+
 @app.command()
 def calibrate(
-    model: str = typer.Option("mlp", help="gradient model to train: lut, mlp (cnn: not built)"),
-    frames: int = typer.Option(50, min=5, help="number of simulated 4 mm sphere presses"),
+    model: str = typer.Option("mlp", help="gradient model to train: lut, mlp or cnn"),
+    frames: int | None = typer.Option(
+        None,
+        min=5,
+        help="simulated presses (default: 50 spheres for lut/mlp, 240 primitives for cnn)",
+    ),
     seed: int = typer.Option(0, help="seed of press positions, depths and noise"),
-    epochs: int = typer.Option(40, min=1),
+    epochs: int = typer.Option(40, min=1, help="MLP epochs"),
+    steps: int = typer.Option(1200, min=1, help="CNN optimiser steps (batches of 8 crops)"),
     output: Path | None = typer.Option(None, help="weights file (default: the shipped one)"),
 ) -> None:
-    """Retrain a gradient model from scratch on simulated sphere presses (never on connectors)."""
+    """Retrain a gradient model from scratch on simulated presses (never on connectors).
+
+    lut and mlp: 4 mm sphere presses labelled from the rig's annotation, as a real sensor is
+    calibrated. cnn: generic primitives (spheres, punches, boxes, ridges, plates with
+    openings, bumps) labelled with the rendered gel gradients, as the paper trains it.
+    """
     import numpy as np
 
     from plugins.estimator import calibration
-    from plugins.estimator.gradient_models import MODELS, NOT_BUILT, WEIGHTS_DIR
+    from plugins.estimator.gradient_models import MODELS, WEIGHTS_DIR
 
-    if model in NOT_BUILT:
-        _fail(f"calibration of {model!r} is not implemented: {NOT_BUILT[model]}")
     if model not in MODELS:
         _fail(f"unknown gradient model {model!r}; known: {sorted(MODELS)}")
-    with Progress(
-        TextColumn("rendering presses"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err,
-    ) as progress:
-        task = progress.add_task("render", total=frames)
-        data, background = calibration.sphere_presses(
-            frames, seed, progress=lambda i: progress.update(task, completed=i)
+    if model == "cnn":
+        from plugins.estimator.primitives import primitive_presses
+
+        n = frames or 240
+        presses, background = _render_progress(
+            "rendering primitives", n, lambda cb: primitive_presses(n, seed, progress=cb)
         )
-    det = [
-        np.hypot(
-            f.detected_center_px[0] - f.true_center_px[0],
-            f.detected_center_px[1] - f.true_center_px[1],
-        )
-        for f in data
-    ]
-    out.print(
-        f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
-        f"(labels use the annotation)"
-    )
-    if model == "lut":
-        trained, mae = calibration.train_lut(data, background)
+        trained, mae = calibration.train_cnn(presses, background, seed, steps, log=out.print)
     else:
-        trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
+        n = frames or 50
+        data, background = _render_progress(
+            "rendering presses", n, lambda cb: calibration.sphere_presses(n, seed, progress=cb)
+        )
+        det = [
+            np.hypot(
+                f.detected_center_px[0] - f.true_center_px[0],
+                f.detected_center_px[1] - f.true_center_px[1],
+            )
+            for f in data
+        ]
+        out.print(
+            f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
+            f"(labels use the annotation)"
+        )
+        if model == "lut":
+            trained, mae = calibration.train_lut(data, background)
+        else:
+            trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
     path = output or WEIGHTS_DIR / f"{model}.npz"
     trained.save(path)
     out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
@@ -386,7 +405,7 @@ def bench_reconstruction(
 
         for m in model:
             load_model(m)
-    except (CellError, NotImplementedError) as exc:
+    except CellError as exc:
         _fail(str(exc))
     _, recipes = _bench_recipes(connector, recipe)
     datasets = _datasets(recipes, poses, seed)

@@ -60,10 +60,24 @@ def test_lut_round_trips_and_reads_its_bins(tmp_path):
         LUTGradientModel(np.zeros((8, 8, 2)))
 
 
-def test_shipped_lut_loads_and_cnn_is_not_implemented():
+def test_shipped_models_load_by_name_and_unknown_names_are_listed():
     assert load_model("lut").bins == 32
-    with pytest.raises(NotImplementedError, match="not implemented"):
-        load_model("cnn")
+    with pytest.raises(Exception, match=r"unknown gradient model 'resnet'; known: \['cnn'"):
+        load_model("resnet")
+
+
+def test_cnn_predicts_gradients_at_input_resolution_and_round_trips(tmp_path):
+    from plugins.estimator.cnn import CNNGradientModel
+
+    model = CNNGradientModel()
+    img = np.random.default_rng(2).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    gx, gy = model.predict(img, img)
+    assert gx.shape == gy.shape == (240, 320) and np.isfinite(gx).all()
+    model.save(tmp_path / "cnn.npz")
+    again = CNNGradientModel.load(tmp_path / "cnn.npz")
+    assert np.allclose(again.predict(img, img)[0], gx)
+    with pytest.raises(Exception, match="multiple of 4"):
+        model.predict(img[:238], img[:238])
 
 
 def l_shape(T: SE2, sign: float) -> np.ndarray:

@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from tests.conftest import CONNECTORS, ROOT
 from tests.helpers import recipe_copy
@@ -80,12 +79,6 @@ def test_schema_and_plugins_and_diagram():
     assert cell("machine", "--diagram", check=True).stdout.startswith("stateDiagram-v2")
 
 
-@pytest.mark.parametrize("unknown", ["cnn"])
-def test_calibrate_unknown_model_is_not_implemented(unknown):
-    proc = cell("calibrate", "--model", unknown)
-    assert proc.returncode == 2 and "not implemented" in proc.stderr
-
-
 def test_calibrate_retrains_a_loadable_mlp(tmp_path):
     from plugins.estimator.gradient_models import MLPGradientModel
 
@@ -153,6 +146,6 @@ def test_bench_insertion_labels_the_oracle_and_counts_causes(tmp_path):
     assert row["success"] == 1 and row["paper (real robot)"] == "19/20"
 
 
-def test_calibrating_the_cnn_says_not_implemented():
-    proc = cell("calibrate", "--model", "cnn")
-    assert proc.returncode == 2 and "not implemented" in proc.stderr
+def test_calibrating_an_unknown_model_names_the_known_ones():
+    proc = cell("calibrate", "--model", "resnet")
+    assert proc.returncode == 2 and "known: ['cnn', 'lut', 'mlp']" in proc.stderr

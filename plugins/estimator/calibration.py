@@ -238,3 +238,59 @@ def train_lut(
         m = f.label_mask
         errs.append(np.abs(np.stack([gx[m] - f.gx[m], gy[m] - f.gy[m]])).mean())
     return model, float(np.mean(errs))
+
+
+def train_cnn(
+    presses: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    background: np.ndarray,
+    seed: int,
+    steps: int = 1500,
+    batch: int = 12,
+    crop: int = 96,
+    log: Callable[[str], None] | None = None,
+):
+    """Fit the shrunk ResNet-style CNN on random ``crop``² patches of labelled presses (L1,
+    Adam, cosine decay). Returns the model and its MAE (px/px) on the full training frames."""
+    from plugins.estimator.cnn import CNNGradientModel, GradientNet, cnn_input
+    from plugins.estimator.gradient_models import torch_threads
+
+    torch_threads(2)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 34])
+    inputs = torch.cat([cnn_input(img, background) for img, _, _ in presses])
+    targets = torch.from_numpy(np.stack([np.stack([gx, gy]) for _, gx, gy in presses]))
+    net = GradientNet().train()
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+    h, w = inputs.shape[2:]
+    t0 = time.perf_counter()
+    for step in range(steps):
+        idx = rng.integers(0, len(presses), batch)
+        rows = rng.integers(0, (h - crop) // 4 + 1, batch) * 4
+        cols = rng.integers(0, (w - crop) // 4 + 1, batch) * 4
+        x = torch.stack(
+            [
+                inputs[i, :, r : r + crop, c : c + crop]
+                for i, r, c in zip(idx, rows, cols, strict=True)
+            ]
+        )
+        y = torch.stack(
+            [
+                targets[i, :, r : r + crop, c : c + crop]
+                for i, r, c in zip(idx, rows, cols, strict=True)
+            ]
+        )
+        opt.zero_grad()
+        loss = (net(x) - y).abs().mean()
+        loss.backward()
+        opt.step()
+        sched.step()
+        if log and (step % 100 == 0 or step == steps - 1):
+            log(f"step {step + 1}/{steps}: L1 {float(loss):.4f} ({time.perf_counter() - t0:.0f} s)")
+    model = CNNGradientModel(net.eval())
+    torch_threads(1)
+    errs = []
+    for img, gx, gy in presses[: min(20, len(presses))]:
+        px, py = model.predict(img, background)
+        errs.append(0.5 * (np.abs(px - gx).mean() + np.abs(py - gy).mean()))
+    return model, float(np.mean(errs))

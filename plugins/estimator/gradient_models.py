@@ -5,12 +5,13 @@ One small interface (:class:`GradientModel`) so models drop into the estimator b
 (ΔR, ΔG, ΔB, x, y), where Δ is the image minus the no-contact background, as gs_sdk does;
 ``lut`` is the look-up table of Yuan et al. (2017): (ΔR, ΔG, ΔB) binned, each bin holding the
 mean gradient of the calibration pixels that fell in it (empty bins take the nearest filled
-one). The paper's CNN is not built yet (``cnn`` raises "not implemented").
+one); ``cnn`` is the paper's ResNet-style network (:mod:`plugins.estimator.cnn`).
 """
 
 from __future__ import annotations
 
 import abc
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -155,18 +156,26 @@ class LUTGradientModel(GradientModel):
             raise EstimationError(f"{path}: cannot read LUT ({exc})") from exc
 
 
-#: Gradient models by name; each has shipped weights ``weights/<name>.npz``.
-MODELS: dict[str, type[GradientModel]] = {"mlp": MLPGradientModel, "lut": LUTGradientModel}
-NOT_BUILT = {"cnn": "the paper's ResNet-style CNN is not implemented yet (issue 3)"}
+#: Gradient models by name → "module:class"; each has shipped weights ``weights/<name>.npz``.
+MODELS: dict[str, str] = {
+    "lut": "plugins.estimator.gradient_models:LUTGradientModel",
+    "mlp": "plugins.estimator.gradient_models:MLPGradientModel",
+    "cnn": "plugins.estimator.cnn:CNNGradientModel",
+}
+
+
+def model_class(name: str) -> type[GradientModel]:
+    """The class of a gradient model by name (imported on first use)."""
+    if name not in MODELS:
+        raise EstimationError(f"unknown gradient model {name!r}; known: {sorted(MODELS)}")
+    module, cls = MODELS[name].split(":")
+    return getattr(importlib.import_module(module), cls)
 
 
 def load_model(name: str, path: Path | None = None) -> GradientModel:
     """Load a gradient model by name, from ``path`` or the shipped weights."""
-    if name in NOT_BUILT:
-        raise NotImplementedError(f"gradient model {name!r}: {NOT_BUILT[name]}")
-    if name not in MODELS:
-        raise EstimationError(f"unknown gradient model {name!r}; known: {sorted(MODELS)}")
+    cls = model_class(name)
     path = path or WEIGHTS_DIR / f"{name}.npz"
     if not Path(path).exists():
         raise EstimationError(f"{path}: no weights; run `cell calibrate --model {name}`")
-    return MODELS[name].load(Path(path))
+    return cls.load(Path(path))
