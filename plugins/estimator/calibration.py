@@ -286,7 +286,7 @@ def train_cnn(
         opt.step()
         sched.step()
         if log and (step % 100 == 0 or step == steps - 1):
-            log(f"step {step + 1}/{steps}: L1 {float(loss):.4f} ({time.perf_counter() - t0:.0f} s)")
+            log(f"step {step + 1}/{steps}: L1 {loss.item():.4f} ({time.perf_counter() - t0:.0f} s)")
     model = CNNGradientModel(net.eval())
     torch_threads(1)
     errs = []
