@@ -29,4 +29,13 @@ test: $(STAMP) browser
 diagram: $(STAMP)
 	$(BIN)/cell machine --diagram --output docs/state-machine.mmd
 
-.PHONY: install demo test diagram browser
+# The paper's three tables (about an hour on 2 cores, datasets cached in ~/.cache/touch2insert);
+# docs/benchmarks.md is assembled from their Markdown, with the commands that made it.
+BENCH_OUT := docs/benchmarks
+benchmarks: $(STAMP)
+	$(BIN)/cell bench reconstruction --out $(BENCH_OUT)
+	$(BIN)/cell bench estimation --model mlp --model lut --model cnn --out $(BENCH_OUT)
+	$(BIN)/cell bench insertion --cycles 100 --out $(BENCH_OUT)
+	$(BIN)/python -m cell.benchdoc $(BENCH_OUT) > docs/benchmarks.md
+
+.PHONY: install demo test diagram browser benchmarks
