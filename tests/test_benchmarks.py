@@ -112,3 +112,12 @@ def test_every_primitive_is_a_pressable_height_map(kind):
     h = primitives.primitive_height_map(kind, np.random.default_rng(1))
     assert h.shape == (240, 320) and np.isfinite(h).all()
     assert h.min() == 0.0 and h.max() > 0.2
+
+
+def test_benchmarks_doc_quotes_each_command_and_its_table(tmp_path):
+    from cell.benchdoc import assemble
+
+    (tmp_path / "estimation.md").write_text("### Estimation\n\n| method |\n|---|\n| x |\n")
+    doc = assemble(tmp_path)
+    assert "cell bench estimation --model mlp" in doc and "| x |" in doc
+    assert "_not run yet" in doc  # reconstruction.md and insertion.md are missing
