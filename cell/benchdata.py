@@ -67,9 +67,12 @@ class TouchDataset:
     peg_gel_mm: np.ndarray  # (H, W) float32
     hole_images: np.ndarray  # (N, H, W, 3) uint8, clean
     hole_gel_mm: np.ndarray  # (N, H, W) float32
+    #: Sensor noise on load: pixel sigma (grey levels), illumination and exposure drift
+    #: (relative), as recipes/cells/sim.yaml.
+    noise_params: tuple[float, float, float] = (1.0, 0.01, 0.01)
 
     def noise(self, *key: int) -> NoiseModel:
-        return NoiseModel(1.0, 0.01, 0.01, np.random.default_rng([self.seed, *key]))
+        return NoiseModel(*self.noise_params, np.random.default_rng([self.seed, *key]))
 
     def background(self) -> TactileFrame:
         return TactileFrame(self.noise(0).apply(self.background_clean), MM_PER_PIXEL, 0.0)

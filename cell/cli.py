@@ -341,8 +341,24 @@ def bench_estimation(
     model: list[str] = typer.Option(["mlp", "lut"], help="gradient models for touch2insert"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown, CSV and figures"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+    sweep: bool = typer.Option(
+        False,
+        "--sweep",
+        help="instead: error against noise, illumination drift, press depth, hole off view",
+    ),
 ) -> None:
     """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°)."""
+    if sweep:
+        from cell.sweep import sweep_figure, sweep_table
+
+        _, recipes = _bench_recipes(connector, recipe)
+        with _bench_progress("sweep") as progress:
+            task = progress.add_task("sweep", total=20 * len(recipes))
+            table, series = sweep_table(recipes, seed, model[0], lambda: progress.advance(task))
+        if out_dir is not None:
+            err.print(f"wrote {sweep_figure(series, out_dir)}")
+        _bench_report(table, out_dir, "sweep", json_out, {"seed": seed})
+        return
     from cell.benchmarks import (
         ESTIMATION_COLUMNS,
         Table,

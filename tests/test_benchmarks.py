@@ -121,3 +121,12 @@ def test_benchmarks_doc_quotes_each_command_and_its_table(tmp_path):
     doc = assemble(tmp_path)
     assert "cell bench estimation --model mlp" in doc and "| x |" in doc
     assert "_not run yet" in doc  # reconstruction.md and insertion.md are missing
+
+
+def test_sweep_measures_how_much_of_the_hole_leaves_the_view(recipes):
+    from cell.sweep import fraction_outside
+
+    usb = recipes["usb_c"]
+    assert fraction_outside(usb, SE2()) == pytest.approx(0.0)
+    assert fraction_outside(usb, SE2(40.0, 0.0, 0.0)) == pytest.approx(1.0)
+    assert fraction_outside(usb, SE2(18.88 / 2, 0.0, 0.0)) == pytest.approx(0.5, abs=0.02)

@@ -1,0 +1,107 @@
+"""Robustness sweep (``cell bench estimation --sweep``): error against one nuisance at a time.
+
+Swept, each from the cell's defaults: pixel noise (grey levels), illumination drift
+(relative, per channel and frame), press depth (mm), and how much of the hole opening lies
+outside the field of view (the hole moved along x). Poses: 16 of the paper's grid (the
+same fixed subset as ``--poses 16``), rotations 0–315° for the view sweep.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from shapely.geometry import box
+
+from cell.benchdata import paper_grid, touch_dataset
+from cell.benchmarks import Table, error_stats, estimation_errors, estimation_methods
+from cell.geometry import SE2
+from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX
+
+NOISE_SIGMA = (0.0, 1.0, 2.0, 4.0, 8.0)
+ILLUMINATION = (0.0, 0.01, 0.03, 0.05, 0.1)
+PRESS_DEPTH_MM = (0.4, 0.6, 0.8, 1.0, 1.2)
+VIEW_OFFSET_MM = (0.0, 4.0, 6.0, 7.0, 8.0)
+
+
+def fraction_outside(recipe, T_s_hole: SE2) -> float:
+    """Share of the hole opening's area outside the sensor's field of view."""
+    from shapely import affinity
+
+    opening = recipe.hole.opening_polygon()
+    placed = affinity.translate(
+        affinity.rotate(opening, T_s_hole.theta_deg, origin=(0, 0)), T_s_hole.x_mm, T_s_hole.y_mm
+    )
+    hw, hh = WIDTH_PX * MM_PER_PIXEL / 2, HEIGHT_PX * MM_PER_PIXEL / 2
+    return float(1.0 - placed.intersection(box(-hw, -hh, hw, hh)).area / placed.area)
+
+
+def sweep_table(
+    recipes, seed: int, model: str = "mlp", progress: Callable[[], None] | None = None
+) -> tuple[Table, dict]:
+    """Rows per (connector, parameter, value); also returns the series for plotting."""
+    grid = paper_grid()
+    keep = sorted(np.random.default_rng(512).permutation(len(grid))[:16])
+    poses = [grid[i] for i in keep]
+    cols = ["connector", "parameter", "value", "hole outside %", "poses", "failed"]
+    cols += ["trans mean", "trans p95", "rot mean", "rot p95"]
+    table = Table(f"Robustness sweep: touch2insert[{model}], 16 poses each, seed {seed}", cols)
+    series: dict = {}
+
+    def run(recipe, ds, parameter, value, outside=None):
+        method = estimation_methods(recipe, [model])[f"touch2insert[{model}]"]
+        errs = estimation_errors(ds, method, recipe.symmetry_deg)
+        row = error_stats(errs, recipe.symmetry_deg == 360)
+        row.update(connector=recipe.name, parameter=parameter, value=value)
+        row["hole outside %"] = outside
+        table.rows.append({c: row.get(c) for c in cols})
+        series.setdefault((recipe.name, parameter), []).append((value, row["trans mean"]))
+        if progress:
+            progress()
+
+    for recipe in recipes:
+        base = touch_dataset(recipe, poses, seed)
+        for s in NOISE_SIGMA:
+            run(recipe, replace(base, noise_params=(s, 0.01, 0.01)), "pixel noise (grey)", s)
+        for g in ILLUMINATION:
+            run(recipe, replace(base, noise_params=(1.0, g, 0.01)), "illumination drift", g)
+        for d in PRESS_DEPTH_MM:
+            pressed = recipe.model_copy(
+                update={"process": recipe.process.model_copy(update={"press_depth_mm": d})}
+            )
+            run(pressed, touch_dataset(pressed, poses, seed), "press depth (mm)", d)
+        for off in VIEW_OFFSET_MM:
+            view_poses = [SE2(off, 0.0, float(a)) for a in range(0, 360, 45)]
+            outside = 100.0 * float(np.mean([fraction_outside(recipe, p) for p in view_poses]))
+            run(recipe, touch_dataset(recipe, view_poses, seed), "hole offset x (mm)", off, outside)
+    table.notes.append(
+        "One nuisance at a time; the others at the cell defaults (noise 1 grey level, drifts "
+        "0.01, the recipe's press depth). A failed estimate counts as 10 mm / 180°."
+    )
+    return table, series
+
+
+def sweep_figure(series: dict, folder: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    params = sorted({p for _, p in series})
+    fig, axes = plt.subplots(1, len(params), figsize=(3.2 * len(params), 3.0))
+    for ax, param in zip(np.atleast_1d(axes), params, strict=True):
+        for (name, p), pts in series.items():
+            if p == param:
+                ax.plot(*zip(*pts, strict=True), marker="o", label=name)
+        ax.set_xlabel(param)
+        ax.set_ylabel("mean translation error (mm)")
+        ax.set_yscale("log")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "sweep.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
