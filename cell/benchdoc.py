@@ -12,10 +12,12 @@ from cell import __version__
 
 SECTIONS = (
     ("reconstruction", "cell bench reconstruction --out docs/benchmarks"),
+    ("estimation", "cell bench estimation --model mlp --model lut --out docs/benchmarks"),
     (
-        "estimation",
-        "cell bench estimation --model mlp --model lut --model cnn --out docs/benchmarks",
+        "cnn/estimation",
+        "cell bench estimation --method touch2insert --model cnn --out docs/benchmarks/cnn",
     ),
+    ("sweep", "cell bench estimation --sweep --model cnn --out docs/benchmarks"),
     ("insertion", "cell bench insertion --cycles 100 --out docs/benchmarks"),
 )
 
@@ -32,11 +34,17 @@ def assemble(folder: Path) -> str:
     ]
     for stem, command in SECTIONS:
         md = folder / f"{stem}.md"
-        parts += [f"## {stem.capitalize()}", "", f"```sh\n{command}\n```", ""]
+        title = "Estimation with the CNN" if stem.startswith("cnn/") else stem.capitalize()
+        parts += [f"## {title}", "", f"```sh\n{command}\n```", ""]
         parts.append(md.read_text() if md.exists() else f"_not run yet: {md} is missing_\n")
-        for fig in sorted(folder.glob("*.png")):
-            if stem == "estimation":
-                parts.append(f"![{fig.stem}]({folder.name}/{fig.name})\n")
+        figs = sorted(md.parent.glob("*.png"))
+        if stem == "sweep":
+            figs = [f for f in figs if f.stem == "sweep"]
+        elif stem.endswith("estimation"):
+            figs = [f for f in figs if f.stem != "sweep"]
+        else:
+            figs = []
+        parts += [f"![{f.stem}]({f.relative_to(folder.parent)})\n" for f in figs]
     return "\n".join(parts)
 
 

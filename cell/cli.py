@@ -338,7 +338,7 @@ def bench_estimation(
         ["touch2insert", "gt-height", "w/o-preprocess", "feature-match"],
         help="methods (touch2insert runs once per --model)",
     ),
-    model: list[str] = typer.Option(["mlp", "lut"], help="gradient models for touch2insert"),
+    model: list[str] = typer.Option(["cnn", "mlp", "lut"], help="gradient models for touch2insert"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown, CSV and figures"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
     sweep: bool = typer.Option(
@@ -409,7 +409,7 @@ def bench_reconstruction(
     recipe: list[Path] = RECIPE_OPTION,
     poses: int = typer.Option(16, min=1, max=512, help="hole frames per connector (grid)"),
     seed: int = typer.Option(1000, help="sensor-noise seed of the dataset"),
-    model: list[str] = typer.Option(["lut", "mlp"], help="gradient models to compare"),
+    model: list[str] = typer.Option(["lut", "mlp", "cnn"], help="gradient models to compare"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
 ) -> None:

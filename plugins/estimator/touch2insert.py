@@ -35,7 +35,7 @@ class Touch2InsertEstimator(Estimator):
     def __init__(self, params: dict[str, Any], context: PluginContext):
         check_params("touch2insert", params, PARAMS, EstimationError)
         self.recipe = context.recipe
-        self.model_name = str(params.get("gradient_model", "mlp"))
+        self.model_name = str(params.get("gradient_model", "cnn"))
         weights = params.get("weights")
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None)

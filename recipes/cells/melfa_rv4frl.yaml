@@ -42,7 +42,7 @@ robot:
 estimator:
   plugin: touch2insert
   params:
-    gradient_model: mlp
+    gradient_model: cnn            # the paper's CNN (plugins/estimator/cnn.py); mlp and lut also ship
 logger:
   plugin: mcap
   params: {}
