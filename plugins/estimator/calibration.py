@@ -245,7 +245,7 @@ def train_cnn(
     background: np.ndarray,
     seed: int,
     steps: int = 1500,
-    batch: int = 12,
+    batch: int = 8,
     crop: int = 96,
     log: Callable[[str], None] | None = None,
 ):
