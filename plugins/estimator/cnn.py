@@ -104,7 +104,7 @@ class CNNGradientModel(GradientModel):
         h, w = image.shape[:2]
         if h % 4 or w % 4:
             raise EstimationError(f"CNN input must be a multiple of 4 pixels, got {h}×{w}")
-        torch_threads()
+        torch_threads(self.threads)
         with torch.inference_mode():
             out = self.net(cnn_input(image, background))[0].numpy()
         return out[0].astype(np.float64), out[1].astype(np.float64)

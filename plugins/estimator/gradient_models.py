@@ -33,6 +33,8 @@ class GradientModel(abc.ABC):
     """Maps a tactile image (and its background) to gradient maps."""
 
     name: str = ""
+    #: torch intra-op threads for :meth:`predict` (the cell PC has 2 cores)
+    threads: int = 1
 
     @abc.abstractmethod
     def predict(self, image: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -89,7 +91,7 @@ class MLPGradientModel(GradientModel):
             raise EstimationError(
                 f"image {image.shape} and background {background.shape} differ in shape"
             )
-        torch_threads()
+        torch_threads(self.threads)
         feats = torch.from_numpy(mlp_features(image, background))
         with torch.inference_mode():
             out = self.module(feats).numpy()
