@@ -26,7 +26,14 @@ from plugins.estimator.gradient_models import load_model
 from plugins.estimator.reconstruction import Reconstructor
 from plugins.estimator.registration import canonical_round, margin_to_rival, multi_start_icp
 
-PARAMS = {"gradient_model", "weights", "ambiguity_margin", "subsample_mm", "level_sigma_mm"}
+PARAMS = {
+    "gradient_model",
+    "weights",
+    "ambiguity_margin",
+    "subsample_mm",
+    "level_sigma_mm",
+    "threads",
+}
 
 
 class Touch2InsertEstimator(Estimator):
@@ -40,6 +47,7 @@ class Touch2InsertEstimator(Estimator):
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None)
         )
+        self.reconstructor.model.threads = int(params.get("threads", 1))  # torch intra-op
         self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
         self.subsample_mm = float(params.get("subsample_mm", 0.12))
         # Gaussian width (mm) of the reference surface that removes integration drift
