@@ -8,7 +8,9 @@
 
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
 that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
-Parameters come from the recipe's ``process`` block; plugin params choose the gradient model.
+Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
+(``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (torch
+intra-op threads of the gradient model, default 1).
 """
 
 from __future__ import annotations
