@@ -213,22 +213,68 @@ def is_symmetric_twin(
     return abs(wrap_deg(a.theta_deg - b.theta_deg, period)) <= rot_tol_deg
 
 
+def same_placement(
+    placed_tree: cKDTree, placed: np.ndarray, anchors: tuple[np.ndarray, np.ndarray], tol_mm: float
+) -> bool:
+    """True when two placements of the peg cloud cover the same place: the mean distance
+    from one placed cloud (N, 2) to the other (a KD-tree) is within ``tol_mm``, and the
+    cloud's centroid lands within ``2 × tol_mm`` in both (a filled cloud slid along itself
+    overlaps mostly, so the mean alone would pass it)."""
+    d, _ = placed_tree.query(placed)
+    near = np.hypot(*(anchors[0] - anchors[1])) <= 2.0 * tol_mm
+    return bool(near and np.mean(d) <= tol_mm)
+
+
 def margin_to_rival(
     hypotheses: list[Hypothesis],
     symmetry_deg,
     trans_tol_mm: float,
     rot_tol_deg: float = 5.0,
     anchor: np.ndarray | None = None,
+    refine: tuple[np.ndarray, np.ndarray, float] | None = None,
+    max_refined: int = 3,
 ) -> float:
-    """Score margin between the best hypothesis and the best one that is not its twin."""
+    """Score margin between the best hypothesis and the best one that is not its twin.
+
+    With ``refine = (peg, hole, inlier_mm)`` twins are judged by where they put the whole
+    peg cross-section (:func:`same_placement`), which is what symmetry means: a 180° twin
+    need not land the cloud's centroid on the same spot when the cloud is slightly
+    asymmetric. A candidate rival is also refined with exact ICP first (up to
+    ``max_refined`` of them), as the best one was, so like is compared with like.
+    """
     if not hypotheses:
         return 0.0
     best = hypotheses[0]
+    if refine is None:
+        for h in hypotheses[1:]:
+            if not is_symmetric_twin(
+                best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg, anchor
+            ):
+                return max(0.0, best.inlier_ratio - h.inlier_ratio)
+        return best.inlier_ratio
+    peg, hole, inlier_mm = refine
+    tree = cKDTree(hole)
+    centre = peg.mean(axis=0, keepdims=True)
+    placed_best = cKDTree(best.transform.apply(peg))
+    best_centre = best.transform.apply(centre)[0]
+
+    def twin(t: SE2) -> bool:
+        return same_placement(
+            placed_best, t.apply(peg), (best_centre, t.apply(centre)[0]), trans_tol_mm
+        )
+
+    refined = 0
     for h in hypotheses[1:]:
-        if not is_symmetric_twin(
-            best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg, anchor
-        ):
+        if twin(h.transform):
+            continue
+        if refined >= max_refined:
             return max(0.0, best.inlier_ratio - h.inlier_ratio)
+        refined += 1
+        m, _ = icp_2d(peg, hole, tree, h.transform.as_matrix(), 30, 1e-7)
+        if twin(SE2.from_matrix(m)):
+            continue
+        moved = peg @ m[:2, :2].T + m[:2, 2]
+        return max(0.0, best.inlier_ratio - inlier_ratio(moved, hole, tree, inlier_mm))
     return best.inlier_ratio
 
 
