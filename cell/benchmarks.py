@@ -72,6 +72,8 @@ def fmt(value: Any) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "—"
     if isinstance(value, float):
+        if value == 0:
+            return "0"
         if abs(value) < 0.01:
             return f"{value:.4f}"
         return f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"

@@ -35,7 +35,8 @@ def fraction_outside(recipe, T_s_hole: SE2) -> float:
         affinity.rotate(opening, T_s_hole.theta_deg, origin=(0, 0)), T_s_hole.x_mm, T_s_hole.y_mm
     )
     hw, hh = WIDTH_PX * MM_PER_PIXEL / 2, HEIGHT_PX * MM_PER_PIXEL / 2
-    return float(1.0 - placed.intersection(box(-hw, -hh, hw, hh)).area / placed.area)
+    inside = placed.intersection(box(-hw, -hh, hw, hh)).area / placed.area
+    return max(0.0, float(1.0 - inside))
 
 
 def sweep_table(
