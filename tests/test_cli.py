@@ -131,7 +131,7 @@ def test_bench_reconstruction_writes_markdown_and_csv(tmp_path):
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader((tmp_path / "reconstruction.csv").open()))
     assert {(r["part"], r["model"]) for r in rows} == {
-        (p, m) for p in ("peg", "hole") for m in ("lut", "mlp")
+        (p, m) for p in ("peg", "hole") for m in ("lut", "mlp", "cnn")
     }
     assert all(0 < float(r["Gx"]) < 0.05 and float(r["paper MLP Gx"]) > 0 for r in rows)
     assert "| usb_c | peg |" in (tmp_path / "reconstruction.md").read_text()
