@@ -185,10 +185,10 @@ def estimation_methods(recipe, models: list[str]) -> dict[str, Callable]:
     from plugins.estimator import baselines
 
     methods: dict[str, Callable] = {}
-    for m in models:
-        est = _t2i(recipe, m)
+    estimators = {m: _t2i(recipe, m) for m in models}
+    for m, est in estimators.items():
         methods[f"touch2insert[{m}]"] = lambda p, h, b, est=est: est.estimate(p, h, b).T_sp_sh
-    gt = _t2i(recipe, models[0])
+    gt = estimators[models[0]]  # its filtering and registration; its model only for baselines
 
     def ground_truth(p, h, b):
         clouds = gt.clouds_from_heights(p.truth.gel_height_mm, h.truth.gel_height_mm, p, h)

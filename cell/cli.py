@@ -188,9 +188,7 @@ def machine(
 
 def _render_progress(label: str, total: int, render):
     """Run ``render(progress_callback)`` under a progress bar on stderr."""
-    with Progress(
-        TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=err
-    ) as progress:
+    with _bench_progress(label) as progress:
         task = progress.add_task("render", total=total)
         return render(lambda i: progress.update(task, completed=i))
 

@@ -171,15 +171,8 @@ class Runner:
             self.loopback.new_cycle(cycle)
         if self.world is None:
             return
-        sim = self.cell.simulation
-        rng = np.random.default_rng([self.seed, cycle])
         w = self.world
-        w.T_w_hole = SimWorld.perturbed_hole(
-            self.cell.frames.T_w_hole_nominal.to_se2(),
-            rng,
-            sim.hole_offset_mm,
-            sim.hole_rotation_deg,
-        )
+        rng, w.T_w_hole = SimWorld.cycle_hole(self.cell, self.seed, cycle)
         w.rng, w.peg_in_jig, w.peg_in_gripper, w.clock_s = rng, True, None, 0.0
         w.T_w_ee, w.z_ee_mm = self.cell.frames.T_w_jig.to_se2(), self.cell.frames.safe_height_mm
 

@@ -37,6 +37,17 @@ class SimWorld:
         return self.T_w_ee @ self.T_ee_sensor
 
     @staticmethod
+    def cycle_hole(cell, seed: int, cycle: int) -> tuple[np.random.Generator, SE2]:
+        """Cycle ``cycle``'s generator and true hole pose for a cell config with
+        ``simulation:`` (seeded by ``(seed, cycle)``, so a run is reproducible per cycle)."""
+        rng = np.random.default_rng([seed, cycle])
+        sim = cell.simulation
+        hole = SimWorld.perturbed_hole(
+            cell.frames.T_w_hole_nominal.to_se2(), rng, sim.hole_offset_mm, sim.hole_rotation_deg
+        )
+        return rng, hole
+
+    @staticmethod
     def perturbed_hole(
         nominal: SE2, rng: np.random.Generator, offset_mm: float, rotation_deg: float
     ) -> SE2:

@@ -97,10 +97,7 @@ class CNNGradientModel(GradientModel):
         self.net = (net or GradientNet()).eval()
 
     def predict(self, image, background):
-        if image.shape != background.shape:
-            raise EstimationError(
-                f"image {image.shape} and background {background.shape} differ in shape"
-            )
+        self.check_pair(image, background)
         h, w = image.shape[:2]
         if h % 4 or w % 4:
             raise EstimationError(f"CNN input must be a multiple of 4 pixels, got {h}×{w}")

@@ -36,6 +36,14 @@ class GradientModel(abc.ABC):
     #: torch intra-op threads for :meth:`predict` (the cell PC has 2 cores)
     threads: int = 1
 
+    @staticmethod
+    def check_pair(image: np.ndarray, background: np.ndarray) -> None:
+        """Raise EstimationError unless the frame and its background have the same shape."""
+        if image.shape != background.shape:
+            raise EstimationError(
+                f"image {image.shape} and background {background.shape} differ in shape"
+            )
+
     @abc.abstractmethod
     def predict(self, image: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (gx, gy), each (H, W) float, px/px, from uint8 RGB (H, W, 3) frames."""
@@ -87,10 +95,7 @@ class MLPGradientModel(GradientModel):
         self.module = (module or PixelMLP()).eval()
 
     def predict(self, image, background):
-        if image.shape != background.shape:
-            raise EstimationError(
-                f"image {image.shape} and background {background.shape} differ in shape"
-            )
+        self.check_pair(image, background)
         torch_threads(self.threads)
         feats = torch.from_numpy(mlp_features(image, background))
         with torch.inference_mode():
@@ -136,10 +141,7 @@ class LUTGradientModel(GradientModel):
         return np.clip(idx, 0, bins - 1)
 
     def predict(self, image, background):
-        if image.shape != background.shape:
-            raise EstimationError(
-                f"image {image.shape} and background {background.shape} differ in shape"
-            )
+        self.check_pair(image, background)
         idx = self.bin_index(image, background, self.bins)
         out = self.table[idx[:, 0], idx[:, 1], idx[:, 2]]
         h, w = image.shape[:2]

@@ -190,29 +190,6 @@ def multi_start_icp(
     return out
 
 
-def is_symmetric_twin(
-    a: SE2,
-    b: SE2,
-    symmetry_deg,
-    trans_tol_mm: float,
-    rot_tol_deg: float,
-    anchor: np.ndarray | None = None,
-) -> bool:
-    """True when two hypotheses are the same pose up to the part's rotational symmetry.
-
-    Positions are compared where each hypothesis puts ``anchor`` (the peg cloud's centroid):
-    two rotations of a round peg land it in the same place with different translations.
-    """
-    pa = a.apply(anchor[None])[0] if anchor is not None else np.array([a.x_mm, a.y_mm])
-    pb = b.apply(anchor[None])[0] if anchor is not None else np.array([b.x_mm, b.y_mm])
-    if np.hypot(*(pa - pb)) > trans_tol_mm:
-        return False
-    if symmetry_deg == 360:
-        return True
-    period = 360.0 if symmetry_deg == "none" else float(symmetry_deg)
-    return abs(wrap_deg(a.theta_deg - b.theta_deg, period)) <= rot_tol_deg
-
-
 def same_placement(
     placed_tree: cKDTree, placed: np.ndarray, anchors: tuple[np.ndarray, np.ndarray], tol_mm: float
 ) -> bool:
@@ -227,32 +204,23 @@ def same_placement(
 
 def margin_to_rival(
     hypotheses: list[Hypothesis],
-    symmetry_deg,
+    peg: np.ndarray,
+    hole: np.ndarray,
+    inlier_mm: float,
     trans_tol_mm: float,
-    rot_tol_deg: float = 5.0,
-    anchor: np.ndarray | None = None,
-    refine: tuple[np.ndarray, np.ndarray, float] | None = None,
     max_refined: int = 3,
 ) -> float:
     """Score margin between the best hypothesis and the best one that is not its twin.
 
-    With ``refine = (peg, hole, inlier_mm)`` twins are judged by where they put the whole
-    peg cross-section (:func:`same_placement`), which is what symmetry means: a 180° twin
-    need not land the cloud's centroid on the same spot when the cloud is slightly
-    asymmetric. A candidate rival is also refined with exact ICP first (up to
-    ``max_refined`` of them), as the best one was, so like is compared with like.
+    Twins are judged by where they put the whole peg cloud (N, 2) (:func:`same_placement`),
+    which is what symmetry means for any symmetry order: a 180° twin need not land the
+    cloud's centroid on the same spot when the cloud is slightly asymmetric. A candidate
+    rival is first refined with exact ICP (up to ``max_refined`` of them), as the best one
+    was, so like is compared with like.
     """
     if not hypotheses:
         return 0.0
     best = hypotheses[0]
-    if refine is None:
-        for h in hypotheses[1:]:
-            if not is_symmetric_twin(
-                best.transform, h.transform, symmetry_deg, trans_tol_mm, rot_tol_deg, anchor
-            ):
-                return max(0.0, best.inlier_ratio - h.inlier_ratio)
-        return best.inlier_ratio
-    peg, hole, inlier_mm = refine
     tree = cKDTree(hole)
     centre = peg.mean(axis=0, keepdims=True)
     placed_best = cKDTree(best.transform.apply(peg))

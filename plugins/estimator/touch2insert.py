@@ -119,11 +119,10 @@ class Touch2InsertEstimator(Estimator):
         anchor = peg_pts.mean(axis=0)
         margin = margin_to_rival(
             hyps,
-            self.recipe.symmetry_deg,
+            peg_pts,
+            hole_pts,
+            proc.icp_inlier_distance_mm,
             max(0.5, 5 * proc.icp_inlier_distance_mm),
-            10.0,
-            anchor,
-            refine=(peg_pts, hole_pts, proc.icp_inlier_distance_mm),
         )
         transform = best.transform
         if self.recipe.symmetry_deg == 360:  # a round part has no rotation to estimate

@@ -170,17 +170,10 @@ class LoopbackCell:
 
     def new_cycle(self, cycle: int) -> None:
         """The next cycle's world: a fresh peg in the jig, the hole perturbed (seeded)."""
-        sim = self.cell.simulation
-        rng = np.random.default_rng([self.seed, cycle])
         w = self.world
         with w.lock:
-            w.T_w_hole = SimWorld.perturbed_hole(
-                self.cell.frames.T_w_hole_nominal.to_se2(),
-                rng,
-                sim.hole_offset_mm,
-                sim.hole_rotation_deg,
-            )
-            w.rng, w.peg_in_jig, w.peg_in_gripper = rng, True, None
+            w.rng, w.T_w_hole = SimWorld.cycle_hole(self.cell, self.seed, cycle)
+            w.peg_in_jig, w.peg_in_gripper = True, None
         w.reset_cycle()
         if self.alive["tactile"]:
             self.feed.new_cycle()
