@@ -80,6 +80,31 @@ def test_cnn_predicts_gradients_at_input_resolution_and_round_trips(tmp_path):
         model.predict(img[:238], img[:238])
 
 
+def test_folded_cnn_computes_the_same_gradients_as_the_trained_net():
+    import torch
+
+    from plugins.estimator.cnn import GradientNet, cnn_input
+    from plugins.estimator.cnn_inference import FoldedGradientNet
+
+    torch.manual_seed(3)
+    net = GradientNet()
+    for m in net.modules():  # non-trivial batch-norm statistics, as after training
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    net.eval()
+    rng = np.random.default_rng(4)
+    img, bg = rng.integers(0, 255, (2, 48, 64, 3), dtype=np.uint8)
+    x = cnn_input(img, bg)
+    with torch.inference_mode():
+        ref = net(x.contiguous())
+        out = FoldedGradientNet(net)(x)
+    assert out.shape == ref.shape == (1, 2, 48, 64)
+    assert float((out - ref).abs().max()) < 1e-4 * float(ref.abs().max())
+
+
 def l_shape(T: SE2, sign: float) -> np.ndarray:
     """An L-shaped 1 mm bump (sign +1) or recess (−1) at pose T, (240, 320) mm."""
     rows, cols = np.mgrid[0:240, 0:320]

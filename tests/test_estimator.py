@@ -40,6 +40,24 @@ def test_icp_recovers_a_known_transform(rng):
     assert trans < 1e-3 and rot < 1e-2
 
 
+def test_grid_subsample_keeps_one_mean_point_per_occupied_cell(rng):
+    pts = rng.uniform(-2.0, 2.0, (4000, 2))
+    out = filtering.grid_subsample(pts, 0.5)
+    cells = np.floor(pts / 0.5).astype(int)
+    expected = {
+        tuple(c): pts[(cells == c).all(axis=1)].mean(axis=0) for c in np.unique(cells, axis=0)
+    }
+    assert len(out) == len(expected) == 64
+    for p in out:
+        assert np.allclose(p, expected[tuple(np.floor(p / 0.5).astype(int))])
+
+
+def test_points_above_is_the_thresholded_pixel_cloud(rng):
+    h = rng.normal(size=(24, 32))
+    full = filtering.threshold_points(filtering.height_to_points(h, 0.05), 0.5)
+    assert np.array_equal(filtering.points_above(h, 0.05, 0.5), full)
+
+
 def test_background_removal_drops_the_largest_hull_cluster(rng):
     blob = rng.normal(0, 0.1, (200, 2))
     ring_angle = rng.uniform(0, 2 * np.pi, 600)

@@ -249,15 +249,16 @@ def train_cnn(
     crop: int = 96,
     log: Callable[[str], None] | None = None,
 ):
-    """Fit the shrunk ResNet-style CNN on random ``crop``² patches of labelled presses (L1,
-    Adam, cosine decay). Returns the model and its MAE (px/px) on the full training frames."""
+    """Fit the shrunk ResNet-style CNN on random ``crop``² patches of labelled presses (L1
+    weighted by 1 + |g|, Adam, cosine decay). Returns the model and its MAE (px/px) on the full
+    training frames."""
     from plugins.estimator.cnn import CNNGradientModel, GradientNet, cnn_input
     from plugins.estimator.gradient_models import torch_threads
 
     torch_threads(2)
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 34])
-    inputs = torch.cat([cnn_input(img, background) for img, _, _ in presses])
+    inputs = torch.cat([cnn_input(img, background) for img, _, _ in presses]).contiguous()
     targets = torch.from_numpy(np.stack([np.stack([gx, gy]) for _, gx, gy in presses]))
     net = GradientNet().train()
     opt = torch.optim.Adam(net.parameters(), lr=2e-3)
@@ -281,7 +282,8 @@ def train_cnn(
             ]
         )
         opt.zero_grad()
-        loss = (net(x) - y).abs().mean()
+        # L1 weighted by 1 + |g|: steep walls are few pixels but set the integrated height
+        loss = ((net(x) - y).abs() * (1.0 + y.abs())).mean()
         loss.backward()
         opt.step()
         sched.step()

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from cell.errors import EstimationError
+from plugins.estimator.cnn_inference import FoldedGradientNet
 from plugins.estimator.gradient_models import GradientModel, torch_threads
 
 
@@ -79,13 +80,16 @@ class GradientNet(nn.Module):
 
 
 def cnn_input(image: np.ndarray, background: np.ndarray) -> torch.Tensor:
-    """(1, 8, H, W) float32: raw RGB, RGB minus background, x, y."""
+    """(1, 8, H, W) float32 in channels-last memory: raw RGB, RGB minus background, x, y
+    (RGB / 255, positions in [0, 1])."""
     h, w = image.shape[:2]
-    img = image.astype(np.float32) / 255.0
-    diff = img - background.astype(np.float32) / 255.0
-    rows, cols = np.mgrid[0:h, 0:w].astype(np.float32)
-    chans = np.concatenate([img, diff, (cols / (w - 1))[..., None], (rows / (h - 1))[..., None]], 2)
-    return torch.from_numpy(np.ascontiguousarray(chans.transpose(2, 0, 1)[None]))
+    chans = np.empty((h, w, 8), np.float32)
+    np.multiply(image, np.float32(1 / 255), out=chans[..., 0:3])
+    np.multiply(background, np.float32(1 / 255), out=chans[..., 3:6])
+    np.subtract(chans[..., 0:3], chans[..., 3:6], out=chans[..., 3:6])
+    chans[..., 6] = np.linspace(0.0, 1.0, w, dtype=np.float32)[None, :]
+    chans[..., 7] = np.linspace(0.0, 1.0, h, dtype=np.float32)[:, None]
+    return torch.from_numpy(chans)[None].permute(0, 3, 1, 2)  # a view, no copy
 
 
 class CNNGradientModel(GradientModel):
@@ -95,6 +99,13 @@ class CNNGradientModel(GradientModel):
 
     def __init__(self, net: GradientNet | None = None):
         self.net = (net or GradientNet()).eval()
+        self._inference: FoldedGradientNet | None = None
+
+    def inference_net(self) -> FoldedGradientNet:
+        """The network's inference form (:mod:`plugins.estimator.cnn_inference`), built once."""
+        if self._inference is None:
+            self._inference = FoldedGradientNet(self.net)
+        return self._inference
 
     def predict(self, image, background):
         self.check_pair(image, background)
@@ -103,7 +114,8 @@ class CNNGradientModel(GradientModel):
             raise EstimationError(f"CNN input must be a multiple of 4 pixels, got {h}×{w}")
         torch_threads(self.threads)
         with torch.inference_mode():
-            out = self.net(cnn_input(image, background))[0].numpy()
+            x = cnn_input(image, background)
+            out = self.inference_net()(x)[0].contiguous().numpy()
         return out[0].astype(np.float64), out[1].astype(np.float64)
 
     def save(self, path: Path) -> None:

@@ -6,6 +6,7 @@ Height maps are indentation in mm (H, W); points are sensor-frame (x, y) in mm, 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
@@ -40,9 +41,8 @@ def masked_level(
         num / np.maximum(den, 1e-3),
         np.median(coarse_h[coarse_m > 0]) if coarse_m.any() else 0.0,
     )
-    zoom = (height_mm.shape[0] / level.shape[0], height_mm.shape[1] / level.shape[1])
-    up = ndimage.zoom(level, zoom, order=1, mode="nearest")
-    return up[: height_mm.shape[0], : height_mm.shape[1]]
+    # bilinear upsampling back to full size (OpenCV's is ~20× faster than ndimage.zoom)
+    return cv2.resize(level, height_mm.shape[::-1], interpolation=cv2.INTER_LINEAR)
 
 
 def remove_drift(rel: np.ndarray, mm_per_pixel: float, sigma_mm: float) -> np.ndarray:
@@ -83,6 +83,16 @@ def flipped_hole_height(
 def threshold_points(cloud: np.ndarray, z_threshold_mm: float) -> np.ndarray:
     """Keep points higher than ``z_threshold_mm`` and project them to the plane: (N, 2)."""
     return cloud[cloud[:, 2] > z_threshold_mm, :2]
+
+
+def points_above(height_mm: np.ndarray, mm_per_pixel: float, z_threshold_mm: float) -> np.ndarray:
+    """Sensor-frame (x, y) in mm, (N, 2), of the pixels higher than ``z_threshold_mm``: the
+    same as :func:`threshold_points` of :func:`height_to_points`, without the full cloud."""
+    rows, cols = np.nonzero(height_mm > z_threshold_mm)
+    h, w = height_mm.shape
+    return np.column_stack(
+        [(cols - (w - 1) / 2.0) * mm_per_pixel, (rows - (h - 1) / 2.0) * mm_per_pixel]
+    )
 
 
 def hull_area(points: np.ndarray) -> float:
@@ -160,7 +170,11 @@ def grid_subsample(points: np.ndarray, cell_mm: float) -> np.ndarray:
     if len(points) == 0:
         return points
     keys = np.floor(points / cell_mm).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 2))
-    np.add.at(sums, inverse.ravel(), points)
-    return sums / counts[:, None]
+    keys -= keys.min(axis=0)
+    rows = int(keys[:, 1].max()) + 1
+    cell = keys[:, 0] * rows + keys[:, 1]  # one integer per cell, ordered by (x, y) cell
+    counts = np.bincount(cell)
+    filled = counts > 0
+    sx = np.bincount(cell, weights=points[:, 0])[filled]
+    sy = np.bincount(cell, weights=points[:, 1])[filled]
+    return np.column_stack([sx, sy]) / counts[filled, None]

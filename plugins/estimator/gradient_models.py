@@ -34,7 +34,7 @@ class GradientModel(abc.ABC):
 
     name: str = ""
     #: torch intra-op threads for :meth:`predict` (the cell PC has 2 cores)
-    threads: int = 1
+    threads: int = 2
 
     @staticmethod
     def check_pair(image: np.ndarray, background: np.ndarray) -> None:

@@ -8,7 +8,10 @@ its lowest point (0 touches the gel first), anti-aliased over one pixel:
 - ``punch``: a flat-ended cylinder, radius 1–4 mm;
 - ``box``: a flat-ended rounded rectangle, 1.5–8 × 1–4 mm, any rotation;
 - ``ridge``: a lying cylinder, radius 1–3 mm, any direction;
-- ``plate``: a flat face with a round or rectangular opening (a generic hole), 1–5 mm;
+- ``plate``: a flat face with a round or rectangular opening (a generic hole), 1–5 mm; in
+  half of them an island (a boss) stands in the opening, set back 0.3–2 mm;
+- ``tube``: a hollow punch, the end of a round or rectangular tube, 1.5–8 mm across with a
+  0.2–1 mm wall and its bore 0.2–2 mm deep (steep inner walls and their shadows);
 - ``bumps``: 2–6 random smooth Gaussian bumps.
 
 Labels are the deformed-gel gradients Taxim renders (simulation truth), at every pixel.
@@ -23,7 +26,7 @@ import numpy as np
 from plugins.sensor.heightmap import FAR_MM
 from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX
 
-KINDS = ("sphere", "punch", "box", "ridge", "plate", "bumps")
+KINDS = ("sphere", "punch", "box", "ridge", "plate", "tube", "bumps")
 
 
 def _grid(rng: np.random.Generator, margin_mm: float = 2.0):
@@ -41,6 +44,26 @@ def _step(sdf: np.ndarray, inside: float | np.ndarray, outside: float | np.ndarr
     """Blend inside (sdf < 0) to outside over one pixel."""
     t = np.clip(0.5 + sdf / MM_PER_PIXEL, 0.0, 1.0)
     return inside * (1 - t) + outside * t
+
+
+def _box_sdf(u, v, a: float, b: float, r: float):
+    """Signed distance (mm) to a rounded rectangle of half sides ``a``, ``b``, corner ``r``."""
+    qx, qy = np.abs(u) - a + r, np.abs(v) - b + r
+    return np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0) - r
+
+
+def _outline_sdf(x, y, angle: float, rng: np.random.Generator, inset_mm: float = 0.0):
+    """A random round or rounded-rectangle outline and the same outline inset by
+    ``inset_mm`` (returns both signed distances, mm)."""
+    if rng.uniform() < 0.4:
+        r = rng.uniform(0.75, 3.0)
+        d = np.hypot(x, y)
+        return d - r, d - (r - inset_mm)
+    u, v = _rotate(x, y, angle)
+    a, b = rng.uniform(0.75, 4.0), rng.uniform(0.5, 2.0)
+    rr = rng.uniform(0.0, min(a, b) * 0.8)
+    inner = _box_sdf(u, v, max(a - inset_mm, 0.05), max(b - inset_mm, 0.05), max(rr - inset_mm, 0))
+    return _box_sdf(u, v, a, b, rr), inner
 
 
 def _rotate(x, y, angle):
@@ -62,9 +85,7 @@ def primitive_height_map(kind: str, rng: np.random.Generator) -> np.ndarray:
     elif kind == "box":
         u, v = _rotate(x, y, angle)
         a, b, rr = rng.uniform(0.75, 4.0), rng.uniform(0.5, 2.0), rng.uniform(0.0, 0.5)
-        qx, qy = np.abs(u) - a + rr, np.abs(v) - b + rr
-        sdf = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
-        h = _step(sdf - rr, 0.0, FAR_MM)
+        h = _step(_box_sdf(u, v, a, b, rr), 0.0, FAR_MM)
     elif kind == "ridge":
         r = rng.uniform(1.0, 3.0)
         _, v = _rotate(x, y, angle)
@@ -78,6 +99,15 @@ def primitive_height_map(kind: str, rng: np.random.Generator) -> np.ndarray:
             u, v = _rotate(x, y, angle)
             sdf = np.maximum(np.abs(u) - rng.uniform(1.0, 5.0), np.abs(v) - rng.uniform(0.5, 2.5))
         h = _step(sdf, depth, 0.0)
+        if rng.uniform() < 0.5:  # an island (boss) set back in the opening
+            shrink = rng.uniform(0.3, 0.7)
+            island = _box_sdf(*_rotate(x, y, angle), *(shrink * rng.uniform(0.5, 2.0, 2)), 0.1)
+            h = _step(island, min(depth, rng.uniform(0.3, 2.0)), h)
+    elif kind == "tube":
+        wall = rng.uniform(0.2, 1.0)
+        outer, inner = _outline_sdf(x, y, angle, rng, inset_mm=wall)
+        bore = _step(inner, rng.uniform(0.2, 2.0), 0.0)
+        h = _step(outer, bore, FAR_MM)
     elif kind == "bumps":
         h = np.zeros_like(x)
         for _ in range(rng.integers(2, 7)):

@@ -98,25 +98,28 @@ class GridNearest:
         self.index = owner[ri, ci]
         self.shape = owner.shape
 
-    def query(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distances (mm) and indices of the nearest cloud points for ``pts`` (..., 2)."""
-        ij = np.floor((pts - self.origin) / self.cell).astype(np.int64)
+    def nearest_index(self, pts: np.ndarray) -> np.ndarray:
+        """Indices of the nearest cloud points for ``pts`` (..., 2)."""
+        ij = ((pts - self.origin) / self.cell).astype(np.int64)  # ≥ 0 inside the grid
         ci = np.clip(ij[..., 0], 0, self.shape[1] - 1)
         ri = np.clip(ij[..., 1], 0, self.shape[0] - 1)
-        idx = self.index[ri, ci]
+        return self.index[ri, ci]
+
+    def query(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distances (mm) and indices of the nearest cloud points for ``pts`` (..., 2)."""
+        idx = self.nearest_index(pts)
         return np.linalg.norm(pts - self.points[idx], axis=-1), idx
 
 
 def _batched_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares rotations (B, 2, 2) and translations (B, 2) mapping src onto dst (B, N, 2)."""
-    cs, cd = src.mean(axis=1, keepdims=True), dst.mean(axis=1, keepdims=True)
-    a, b = src - cs, dst - cd
-    sxx = (a[..., 0] * b[..., 0]).sum(1) + (a[..., 1] * b[..., 1]).sum(1)
-    sxy = (a[..., 0] * b[..., 1]).sum(1) - (a[..., 1] * b[..., 0]).sum(1)
-    ang = np.arctan2(sxy, sxx)
+    n = src.shape[1]
+    cs, cd = src.mean(axis=1), dst.mean(axis=1)
+    cross = src.transpose(0, 2, 1) @ dst - n * cs[:, :, None] * cd[:, None, :]  # (B, 2, 2)
+    ang = np.arctan2(cross[:, 0, 1] - cross[:, 1, 0], cross[:, 0, 0] + cross[:, 1, 1])
     c, s = np.cos(ang), np.sin(ang)
     rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-    t = cd[:, 0] - (rot @ cs[:, 0, :, None])[:, :, 0]
+    t = cd - (rot @ cs[:, :, None])[:, :, 0]
     return rot, t
 
 
@@ -128,12 +131,16 @@ def multi_start_icp(
     inlier_mm: float,
     refine_iterations: int = 30,
     coarse_points: int = 300,
+    prune_after: int = 10,
+    keep_starts: int = 12,
 ) -> list[Hypothesis]:
     """ICP from every initial rotation, all starts in one vectorised solve; best first.
 
     Each start rotates the peg by α about its centroid and moves it onto the hole's centroid.
-    The starts iterate together on grid look-ups; the winner (by symmetric inlier ratio) is
-    then refined with exact KD-tree correspondences.
+    The starts iterate together on grid look-ups. After ``prune_after`` iterations only the
+    ``keep_starts`` with the lowest mean residual iterate on (the others keep their pose and
+    are scored as they stand; a rival among them is refined by :func:`margin_to_rival`).
+    The winner (by symmetric inlier ratio) is then refined with exact KD-tree correspondences.
     """
     if len(peg) < 3 or len(hole) < 3:
         return []
@@ -145,10 +152,14 @@ def multi_start_icp(
     rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2)
     t = ch - rot @ cp
     active = np.arange(len(alphas))
-    for _ in range(max_iterations):
+    for it in range(max_iterations):
         r, tt = rot[active], t[active]
         moved = coarse[None] @ r.transpose(0, 2, 1) + tt[:, None, :]
-        _, idx = hole_nn.query(moved)
+        idx = hole_nn.nearest_index(moved)
+        if it == prune_after and len(active) > keep_starts:
+            residual = np.linalg.norm(moved - hole[idx], axis=-1).mean(axis=1)
+            best = np.sort(np.argsort(residual)[:keep_starts])
+            active, r, tt, moved, idx = active[best], r[best], tt[best], moved[best], idx[best]
         d_rot, d_t = _batched_rigid(moved, hole[idx])
         rot[active] = d_rot @ r
         t[active] = (d_rot @ tt[:, :, None])[:, :, 0] + d_t
@@ -197,9 +208,10 @@ def same_placement(
     from one placed cloud (N, 2) to the other (a KD-tree) is within ``tol_mm``, and the
     cloud's centroid lands within ``2 × tol_mm`` in both (a filled cloud slid along itself
     overlaps mostly, so the mean alone would pass it)."""
-    d, _ = placed_tree.query(placed)
-    near = np.hypot(*(anchors[0] - anchors[1])) <= 2.0 * tol_mm
-    return bool(near and np.mean(d) <= tol_mm)
+    if np.hypot(*(anchors[0] - anchors[1])) > 2.0 * tol_mm:
+        return False
+    d, _ = placed_tree.query(placed, distance_upper_bound=4.0 * tol_mm)
+    return bool(np.mean(np.minimum(d, 4.0 * tol_mm)) <= tol_mm)
 
 
 def margin_to_rival(
@@ -224,11 +236,12 @@ def margin_to_rival(
     tree = cKDTree(hole)
     centre = peg.mean(axis=0, keepdims=True)
     placed_best = cKDTree(best.transform.apply(peg))
+    probe = peg[:: max(1, len(peg) // 200)]  # a mean distance needs no more points
     best_centre = best.transform.apply(centre)[0]
 
     def twin(t: SE2) -> bool:
         return same_placement(
-            placed_best, t.apply(peg), (best_centre, t.apply(centre)[0]), trans_tol_mm
+            placed_best, t.apply(probe), (best_centre, t.apply(centre)[0]), trans_tol_mm
         )
 
     refined = 0

@@ -10,7 +10,7 @@ Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hy
 that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (torch
-intra-op threads of the gradient model, default 1).
+intra-op threads of the gradient model, default 2: the cell PC's two cores).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class Touch2InsertEstimator(Estimator):
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None)
         )
-        self.reconstructor.model.threads = int(params.get("threads", 1))  # torch intra-op
+        self.reconstructor.model.threads = int(params.get("threads", 2))  # torch intra-op
         self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
         self.subsample_mm = float(params.get("subsample_mm", 0.12))
         # Gaussian width (mm) of the reference surface that removes integration drift
@@ -75,14 +75,10 @@ class Touch2InsertEstimator(Estimator):
         proc = self.recipe.process
         peg_h = filtering.peg_relative_height(peg_raw, peg.mm_per_pixel, self.level_sigma_mm)
         hole_h = hole_raw
-        peg_pts = filtering.threshold_points(
-            filtering.height_to_points(peg_h, peg.mm_per_pixel), proc.z_threshold_mm
-        )
-        hole_pts = filtering.threshold_points(
-            filtering.height_to_points(
-                filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm),
-                hole.mm_per_pixel,
-            ),
+        peg_pts = filtering.points_above(peg_h, peg.mm_per_pixel, proc.z_threshold_mm)
+        hole_pts = filtering.points_above(
+            filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm),
+            hole.mm_per_pixel,
             proc.z_threshold_mm,
         )
         hole_pts = filtering.grid_subsample(hole_pts, self.subsample_mm)
