@@ -28,6 +28,19 @@ def test_poisson_solver_recovers_a_smooth_surface():
     assert np.abs((rec - rec.mean()) - (z - z.mean())).max() < 0.2  # of a 20 px bump
 
 
+def test_training_integration_matches_the_estimators_poisson_solver(rng):
+    import torch
+
+    from plugins.estimator.height_loss import height_l1, integrate
+
+    g = rng.normal(size=(2, 48, 64))
+    ref = PoissonSolver(48, 64).solve(g[0], g[1])
+    out = integrate(torch.from_numpy(g[None]))[0].numpy()
+    assert np.abs(out - ref).max() < 1e-9 * np.abs(ref).max()
+    same = torch.from_numpy(g[None])
+    assert float(height_l1(same, same)) == 0.0
+
+
 def test_icp_recovers_a_known_transform(rng):
     shape = rounded_rectangle(6.0, 2.0, 0.5)
     import shapely

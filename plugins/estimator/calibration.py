@@ -248,12 +248,15 @@ def train_cnn(
     batch: int = 8,
     crop: int = 96,
     log: Callable[[str], None] | None = None,
+    height_weight: float = 0.02,
 ):
     """Fit the shrunk ResNet-style CNN on random ``crop``² patches of labelled presses (L1
-    weighted by 1 + |g|, Adam, cosine decay). Returns the model and its MAE (px/px) on the full
+    weighted by 1 + |g|, plus ``height_weight`` × the L1 of the integrated crop height in
+    px; Adam, cosine decay). Returns the model and its MAE (px/px) on the full
     training frames."""
     from plugins.estimator.cnn import CNNGradientModel, GradientNet, cnn_input
     from plugins.estimator.gradient_models import torch_threads
+    from plugins.estimator.height_loss import height_l1
 
     torch_threads(2)
     torch.manual_seed(seed)
@@ -282,13 +285,16 @@ def train_cnn(
             ]
         )
         opt.zero_grad()
-        # L1 weighted by 1 + |g|: steep walls are few pixels but set the integrated height
-        loss = ((net(x) - y).abs() * (1.0 + y.abs())).mean()
+        # L1 weighted by 1 + |g| (steep walls are few pixels but set the integrated height),
+        # plus the L1 of the height the crop's gradients integrate to (px)
+        pred = net(x)
+        loss = ((pred - y).abs() * (1.0 + y.abs())).mean() + height_weight * height_l1(pred, y)
         loss.backward()
         opt.step()
         sched.step()
         if log and (step % 100 == 0 or step == steps - 1):
-            log(f"step {step + 1}/{steps}: L1 {loss.item():.4f} ({time.perf_counter() - t0:.0f} s)")
+            took = time.perf_counter() - t0
+            log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
     model = CNNGradientModel(net.eval())
     torch_threads(1)
     errs = []

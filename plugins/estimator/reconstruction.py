@@ -21,15 +21,21 @@ class Reconstructor:
             self._solvers[shape] = PoissonSolver(*shape)
         return self._solvers[shape]
 
+    def prepare(self, background: np.ndarray) -> np.ndarray:
+        """The no-contact frame's height (H, W) in px, reconstructed once and cached (call
+        it before frames are reconstructed in parallel)."""
+        key = hash(background.tobytes())
+        if key not in self._background_height:
+            solver = self._solver(background.shape[:2])
+            self._background_height = {
+                key: solver.solve(*self.model.predict(background, background))
+            }
+        return self._background_height[key]
+
     def height_mm(
         self, image: np.ndarray, background: np.ndarray, mm_per_pixel: float
     ) -> np.ndarray:
         """Indentation (H, W) in mm: the frame's height minus the no-contact frame's height."""
-        solver = self._solver(image.shape[:2])
-        key = hash(background.tobytes())
-        if key not in self._background_height:
-            self._background_height = {
-                key: solver.solve(*self.model.predict(background, background))
-            }
+        reference = self.prepare(background)
         gx, gy = self.model.predict(image, background)
-        return (solver.solve(gx, gy) - self._background_height[key]) * mm_per_pixel
+        return (self._solver(image.shape[:2]).solve(gx, gy) - reference) * mm_per_pixel

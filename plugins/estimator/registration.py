@@ -29,17 +29,18 @@ class Hypothesis:
 
 
 def best_rigid_2d(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Least-squares SE(2) (3×3) mapping ``src`` (N, 2) onto ``dst`` (N, 2) (Umeyama, no scale)."""
+    """Least-squares SE(2) (3×3) mapping ``src`` (N, 2) onto ``dst`` (N, 2).
+
+    The 2-D closed form of Umeyama's solution (no scale): the angle is
+    ``atan2(Σ a×b, Σ a·b)`` over the centred point pairs.
+    """
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    h = (src - cs).T @ (dst - cd)
-    u, _, vt = np.linalg.svd(h)
-    r = vt.T @ u.T
-    if np.linalg.det(r) < 0:
-        vt[1] *= -1
-        r = vt.T @ u.T
+    cross = (src - cs).T @ (dst - cd)
+    ang = np.arctan2(cross[0, 1] - cross[1, 0], cross[0, 0] + cross[1, 1])
+    c, s = np.cos(ang), np.sin(ang)
     m = np.eye(3)
-    m[:2, :2] = r
-    m[:2, 2] = cd - r @ cs
+    m[:2, :2] = ((c, -s), (s, c))
+    m[:2, 2] = cd - m[:2, :2] @ cs
     return m
 
 
@@ -86,7 +87,7 @@ class GridNearest:
     within half a cell; the winning hypothesis is refined with an exact KD-tree afterwards.
     """
 
-    def __init__(self, points: np.ndarray, cell_mm: float = 0.02, margin_mm: float = 3.0):
+    def __init__(self, points: np.ndarray, cell_mm: float = 0.02, margin_mm: float = 2.0):
         self.points = points
         self.cell = cell_mm
         self.origin = points.min(axis=0) - margin_mm
@@ -94,7 +95,9 @@ class GridNearest:
         ij = np.floor((points - self.origin) / cell_mm).astype(int)
         owner = np.full((size[1], size[0]), -1, np.int64)
         owner[ij[:, 1], ij[:, 0]] = np.arange(len(points))
-        _, (ri, ci) = ndimage.distance_transform_edt(owner < 0, return_indices=True)
+        ri, ci = ndimage.distance_transform_edt(
+            owner < 0, return_distances=False, return_indices=True
+        )
         self.index = owner[ri, ci]
         self.shape = owner.shape
 

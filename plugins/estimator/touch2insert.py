@@ -10,12 +10,13 @@ Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hy
 that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (torch
-intra-op threads of the gradient model, default 2: the cell PC's two cores).
+the cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel).
 """
 
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +50,13 @@ class Touch2InsertEstimator(Estimator):
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None)
         )
-        self.reconstructor.model.threads = int(params.get("threads", 2))  # torch intra-op
+        # cores to use: with two or more, peg and hole are reconstructed side by side, each
+        # with half of them as torch intra-op threads (faster than one frame on two threads)
+        self.threads = int(params.get("threads", 2))
+        if self.threads < 1:
+            raise EstimationError(f"touch2insert: threads must be ≥ 1, got {self.threads}")
+        self.reconstructor.model.threads = max(1, self.threads // 2)
+        self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
         self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
         self.subsample_mm = float(params.get("subsample_mm", 0.12))
         # Gaussian width (mm) of the reference surface that removes integration drift
@@ -61,21 +68,43 @@ class Touch2InsertEstimator(Estimator):
 
     def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
         """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
-        return self.clouds_from_heights(
-            self.reconstructor.height_mm(peg.image, background.image, peg.mm_per_pixel),
-            self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel),
-            peg,
-            hole,
-        )
+        self.reconstructor.prepare(background.image)
+
+        def peg_side():
+            raw = self.reconstructor.height_mm(peg.image, background.image, peg.mm_per_pixel)
+            return self.peg_cloud(raw, peg)
+
+        def hole_side():
+            raw = self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel)
+            return self.hole_cloud(raw, hole)
+
+        if self._pool is None:
+            (peg_h, peg_pts), (hole_h, hole_pts) = peg_side(), hole_side()
+        else:
+            peg_job = self._pool.submit(peg_side)
+            hole_h, hole_pts = hole_side()
+            peg_h, peg_pts = peg_job.result()
+        return peg_h, hole_h, peg_pts, hole_pts
 
     def clouds_from_heights(
         self, peg_raw: np.ndarray, hole_raw: np.ndarray, peg: TactileFrame, hole: TactileFrame
     ):
         """Step 2 on given indentation maps (H, W) in mm: relative heights and 2-D clouds."""
+        peg_h, peg_pts = self.peg_cloud(peg_raw, peg)
+        hole_h, hole_pts = self.hole_cloud(hole_raw, hole)
+        return peg_h, hole_h, peg_pts, hole_pts
+
+    def peg_cloud(self, peg_raw: np.ndarray, peg: TactileFrame) -> tuple[np.ndarray, np.ndarray]:
+        """Peg height above the untouched gel (H, W) and its thinned cross-section (N, 2), mm."""
         proc = self.recipe.process
         peg_h = filtering.peg_relative_height(peg_raw, peg.mm_per_pixel, self.level_sigma_mm)
-        hole_h = hole_raw
         peg_pts = filtering.points_above(peg_h, peg.mm_per_pixel, proc.z_threshold_mm)
+        return peg_h, filtering.grid_subsample(peg_pts, self.subsample_mm)
+
+    def hole_cloud(self, hole_h: np.ndarray, hole: TactileFrame) -> tuple[np.ndarray, np.ndarray]:
+        """The hole's indentation (H, W) as given and its cross-section (N, 2), mm: flipped,
+        thresholded, thinned, background cluster removed."""
+        proc = self.recipe.process
         hole_pts = filtering.points_above(
             filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm),
             hole.mm_per_pixel,
@@ -88,7 +117,7 @@ class Touch2InsertEstimator(Estimator):
             proc.dbscan_min_samples,
             filtering.view_bounds_mm(hole_h.shape, hole.mm_per_pixel),
         )
-        return peg_h, hole_h, filtering.grid_subsample(peg_pts, self.subsample_mm), hole_pts
+        return hole_h, hole_pts
 
     def estimate(self, peg, hole, background) -> Estimate:
         if background is None:
