@@ -199,11 +199,17 @@ def calibrate(
     frames: int | None = typer.Option(
         None,
         min=5,
-        help="simulated presses (default: 50 spheres for lut/mlp, 240 primitives for cnn)",
+        help="simulated presses (default: 50 spheres for lut/mlp, 280 primitives for cnn)",
     ),
     seed: int = typer.Option(0, help="seed of press positions, depths and noise"),
     epochs: int = typer.Option(40, min=1, help="MLP epochs"),
     steps: int = typer.Option(1200, min=1, help="CNN optimiser steps (batches of 8 crops)"),
+    height_weight: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="CNN: weight of the integrated-height L1 in the loss (0 = gradients only; 0.02 "
+        "measured worse on development poses)",
+    ),
     output: Path | None = typer.Option(None, help="weights file (default: the shipped one)"),
 ) -> None:
     """Retrain a gradient model from scratch on simulated presses (never on connectors).
@@ -222,11 +228,13 @@ def calibrate(
     if model == "cnn":
         from plugins.estimator.primitives import primitive_presses
 
-        n = frames or 240
+        n = frames or 280
         presses, background = _render_progress(
             "rendering primitives", n, lambda cb: primitive_presses(n, seed, progress=cb)
         )
-        trained, mae = calibration.train_cnn(presses, background, seed, steps, log=out.print)
+        trained, mae = calibration.train_cnn(
+            presses, background, seed, steps, log=out.print, height_weight=height_weight
+        )
     else:
         n = frames or 50
         data, background = _render_progress(

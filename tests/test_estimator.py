@@ -71,6 +71,21 @@ def test_points_above_is_the_thresholded_pixel_cloud(rng):
     assert np.array_equal(filtering.points_above(h, 0.05, 0.5), full)
 
 
+def test_fast_dbscan_partitions_a_cloud_as_sklearn_does(rng):
+    from sklearn.cluster import DBSCAN
+
+    grid = np.stack(np.meshgrid(np.arange(0, 4, 0.12), np.arange(0, 3, 0.12)), -1).reshape(-1, 2)
+    blob = grid[np.hypot(grid[:, 0] - 1.0, grid[:, 1] - 1.5) < 0.8]
+    ring = grid[np.abs(np.hypot(grid[:, 0] - 3.0, grid[:, 1] - 1.5) - 0.6) < 0.15]
+    specks = rng.uniform(0, 4, (30, 2))
+    pts = np.vstack([blob, ring, specks]) + rng.normal(0, 0.01, (len(blob) + len(ring) + 30, 2))
+    ours = filtering.dbscan_labels(pts, 0.2, 6)
+    theirs = DBSCAN(eps=0.2, min_samples=6).fit(pts).labels_
+    assert np.array_equal(ours < 0, theirs < 0)
+    pairs = set(zip(ours[ours >= 0], theirs[theirs >= 0], strict=True))
+    assert len(pairs) == len(set(theirs[theirs >= 0])) >= 2  # the same clusters, renamed
+
+
 def test_background_removal_drops_the_largest_hull_cluster(rng):
     blob = rng.normal(0, 0.1, (200, 2))
     ring_angle = rng.uniform(0, 2 * np.pi, 600)
@@ -103,6 +118,17 @@ def test_estimate_on_rendered_pairs_is_at_least_as_good_as_the_paper(recipes, na
         trans, rot = pose_error(est.T_sp_sh, T_s_h @ T_s_p.inverse(), recipe.symmetry_deg)
         assert trans < 1.0 and rot < 5.0, f"{name}: {trans:.3f} mm {rot:.2f} deg"
         assert 0.0 <= est.confidence <= 1.0 and est.confidence >= recipe.process.min_confidence
+
+
+def test_parallel_reconstruction_gives_the_sequential_estimate(recipes):
+    recipe = recipes["usb_c"]
+    peg, hole, bg = _frames(recipe, SE2(0.1, -0.1, 0.0), SE2(1.5, -2.0, 35.0), 5)
+    one = Touch2InsertEstimator({"threads": 1}, PluginContext(recipe, 0)).estimate(peg, hole, bg)
+    two = Touch2InsertEstimator({"threads": 2}, PluginContext(recipe, 0)).estimate(peg, hole, bg)
+    assert np.allclose(one.T_sp_sh.as_matrix(), two.T_sp_sh.as_matrix(), atol=1e-4)
+    assert np.array_equal(one.hole_points_mm.shape, two.hole_points_mm.shape)
+    with pytest.raises(EstimationError, match="threads"):
+        Touch2InsertEstimator({"threads": 0}, PluginContext(recipe, 0))
 
 
 def test_estimator_without_contact_raises(recipes):

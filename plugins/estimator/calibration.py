@@ -248,7 +248,7 @@ def train_cnn(
     batch: int = 8,
     crop: int = 96,
     log: Callable[[str], None] | None = None,
-    height_weight: float = 0.02,
+    height_weight: float = 0.0,
 ):
     """Fit the shrunk ResNet-style CNN on random ``crop``² patches of labelled presses (L1
     weighted by 1 + |g|, plus ``height_weight`` × the L1 of the integrated crop height in
@@ -261,7 +261,7 @@ def train_cnn(
     torch_threads(2)
     torch.manual_seed(seed)
     rng = np.random.default_rng([seed, 34])
-    inputs = torch.cat([cnn_input(img, background) for img, _, _ in presses]).contiguous()
+    inputs = torch.cat([cnn_input(img, background) for img, _, _ in presses])
     targets = torch.from_numpy(np.stack([np.stack([gx, gy]) for _, gx, gy in presses]))
     net = GradientNet().train()
     opt = torch.optim.Adam(net.parameters(), lr=2e-3)
@@ -288,7 +288,9 @@ def train_cnn(
         # L1 weighted by 1 + |g| (steep walls are few pixels but set the integrated height),
         # plus the L1 of the height the crop's gradients integrate to (px)
         pred = net(x)
-        loss = ((pred - y).abs() * (1.0 + y.abs())).mean() + height_weight * height_l1(pred, y)
+        loss = ((pred - y).abs() * (1.0 + y.abs())).mean()
+        if height_weight:
+            loss = loss + height_weight * height_l1(pred, y)
         loss.backward()
         opt.step()
         sched.step()

@@ -84,11 +84,11 @@ def cnn_input(image: np.ndarray, background: np.ndarray) -> torch.Tensor:
     (RGB / 255, positions in [0, 1])."""
     h, w = image.shape[:2]
     chans = np.empty((h, w, 8), np.float32)
-    np.multiply(image, np.float32(1 / 255), out=chans[..., 0:3])
-    np.multiply(background, np.float32(1 / 255), out=chans[..., 3:6])
+    np.divide(image, np.float32(255.0), out=chans[..., 0:3], dtype=np.float32)
+    np.divide(background, np.float32(255.0), out=chans[..., 3:6], dtype=np.float32)
     np.subtract(chans[..., 0:3], chans[..., 3:6], out=chans[..., 3:6])
-    chans[..., 6] = np.linspace(0.0, 1.0, w, dtype=np.float32)[None, :]
-    chans[..., 7] = np.linspace(0.0, 1.0, h, dtype=np.float32)[:, None]
+    chans[..., 6] = (np.arange(w, dtype=np.float32) / np.float32(w - 1))[None, :]
+    chans[..., 7] = (np.arange(h, dtype=np.float32) / np.float32(h - 1))[:, None]
     return torch.from_numpy(chans)[None].permute(0, 3, 1, 2)  # a view, no copy
 
 
