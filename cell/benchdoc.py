@@ -5,6 +5,7 @@ Usage: ``python -m cell.benchdoc docs/benchmarks > docs/benchmarks.md`` (see ``m
 
 from __future__ import annotations
 
+import csv
 import sys
 from pathlib import Path
 
@@ -22,6 +23,41 @@ SECTIONS = (
 )
 
 
+#: mean translation error (mm) past which a sweep value counts as broken: the 0.2 mm lead-in
+#: chamfer of the USB-C and Lightning receptacles, beyond which insertion misses
+BREAK_MM = 0.2
+
+
+def breaking_points(csv_path: Path, limit_mm: float = BREAK_MM) -> str:
+    """Markdown bullets: per connector and swept nuisance, the first value (in sweep order)
+    whose mean translation error exceeds ``limit_mm``, or that none did."""
+    with csv_path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    groups: dict[tuple[str, str], list[dict[str, str]]] = {}
+    for row in rows:
+        groups.setdefault((row["connector"], row["parameter"]), []).append(row)
+    lines = [
+        f"Where it breaks: the first swept value with a mean translation error above "
+        f"{limit_mm} mm (the receptacles' lead-in chamfer), from `{csv_path.name}`.",
+        "",
+    ]
+    for (connector, parameter), group in groups.items():
+        broken = [r for r in group if float(r["trans mean"]) > limit_mm]
+        if broken:
+            r = broken[0]
+            outside = (
+                f", {float(r['hole outside %']):.1f} % of the hole outside the view"
+                if r["hole outside %"]
+                else ""
+            )
+            verdict = f"breaks at {float(r['value']):g} ({float(r['trans mean']):.2f} mm{outside})"
+        else:
+            last = group[-1]
+            verdict = f"holds over the sweep (up to {float(last['value']):g})"
+        lines.append(f"- {connector}, {parameter}: {verdict}")
+    return "\n".join(lines) + "\n"
+
+
 def assemble(folder: Path) -> str:
     parts = [
         "# Benchmarks: the paper's three tables, reproduced on the simulated cell",
@@ -37,6 +73,8 @@ def assemble(folder: Path) -> str:
         title = "Estimation with the CNN" if stem.startswith("cnn/") else stem.capitalize()
         parts += [f"## {title}", "", f"```sh\n{command}\n```", ""]
         parts.append(md.read_text() if md.exists() else f"_not run yet: {md} is missing_\n")
+        if stem == "sweep" and md.with_suffix(".csv").exists():
+            parts.append(breaking_points(md.with_suffix(".csv")))
         figs = sorted(md.parent.glob("*.png"))
         if stem == "sweep":
             figs = [f for f in figs if f.stem == "sweep"]

@@ -126,6 +126,25 @@ def test_feature_match_maps_pixels_to_the_sensor_frame(truth):
     assert abs(est.theta_deg - truth.theta_deg) < 1.0
 
 
+def test_breaking_points_name_the_first_swept_value_past_the_limit(tmp_path):
+    from cell.benchdoc import breaking_points
+
+    csv_path = tmp_path / "sweep.csv"
+    csv_path.write_text(
+        "connector,parameter,value,hole outside %,poses,failed,trans mean,trans p95,"
+        "rot mean,rot p95\n"
+        "usb_c,illumination drift,0.0,,16,0,0.11,0.2,0.4,1.1\n"
+        "usb_c,illumination drift,0.03,,16,0,0.82,4.5,2.9,18\n"
+        "usb_c,illumination drift,0.1,,16,0,4.9,10,25,60\n"
+        "usb_c,hole offset x (mm),7.0,9.1,8,0,0.34,0.76,1.0,2.1\n"
+        "usb_c,pixel noise (grey),8.0,,16,0,0.13,0.27,0.5,1.2\n"
+    )
+    text = breaking_points(csv_path, limit_mm=0.2)
+    assert "usb_c, illumination drift: breaks at 0.03 (0.82 mm)" in text
+    assert "hole offset x (mm): breaks at 7 (0.34 mm, 9.1 % of the hole outside" in text
+    assert "pixel noise (grey): holds over the sweep (up to 8)" in text
+
+
 def test_without_preprocess_registers_raw_clouds_background_included():
     peg = l_shape(SE2(), 1.0)
     same = baselines.without_preprocess(peg, -peg, 18.88 / 320)
