@@ -298,7 +298,6 @@ def train_cnn(
             took = time.perf_counter() - t0
             log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
     model = CNNGradientModel(net.eval())
-    torch_threads(1)
     errs = []
     for img, gx, gy in presses[: min(20, len(presses))]:
         px, py = model.predict(img, background)

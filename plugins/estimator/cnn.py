@@ -20,7 +20,12 @@ from torch import nn
 
 from cell.errors import EstimationError
 from plugins.estimator.cnn_inference import FoldedGradientNet
-from plugins.estimator.gradient_models import GradientModel, torch_threads
+from plugins.estimator.gradient_models import (
+    GradientModel,
+    load_module,
+    save_module,
+    torch_threads,
+)
 
 
 class Bottleneck(nn.Module):
@@ -119,15 +124,8 @@ class CNNGradientModel(GradientModel):
         return out[0].astype(np.float64), out[1].astype(np.float64)
 
     def save(self, path: Path) -> None:
-        arrays = {k: v.detach().numpy() for k, v in self.net.state_dict().items()}
-        np.savez_compressed(path, **arrays)
+        save_module(self.net, path)
 
     @classmethod
     def load(cls, path: Path) -> CNNGradientModel:
-        try:
-            data = np.load(path)
-            net = GradientNet()
-            net.load_state_dict({k: torch.from_numpy(np.array(data[k])) for k in data.files})
-        except (OSError, ValueError, KeyError, RuntimeError) as exc:
-            raise EstimationError(f"{path}: cannot read CNN weights ({exc})") from exc
-        return cls(net)
+        return cls(load_module(GradientNet(), path, "CNN"))

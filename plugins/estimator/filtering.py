@@ -12,7 +12,7 @@ from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from plugins.sensor.heightmap import pixel_grid_mm
+from plugins.sensor.heightmap import pixel_grid_mm, pixel_to_mm
 
 
 def height_to_points(height_mm: np.ndarray, mm_per_pixel: float) -> np.ndarray:
@@ -89,10 +89,7 @@ def points_above(height_mm: np.ndarray, mm_per_pixel: float, z_threshold_mm: flo
     """Sensor-frame (x, y) in mm, (N, 2), of the pixels higher than ``z_threshold_mm``: the
     same as :func:`threshold_points` of :func:`height_to_points`, without the full cloud."""
     rows, cols = np.nonzero(height_mm > z_threshold_mm)
-    h, w = height_mm.shape
-    return np.column_stack(
-        [(cols - (w - 1) / 2.0) * mm_per_pixel, (rows - (h - 1) / 2.0) * mm_per_pixel]
-    )
+    return np.column_stack(pixel_to_mm(rows, cols, height_mm.shape, mm_per_pixel))
 
 
 def hull_area(points: np.ndarray) -> float:

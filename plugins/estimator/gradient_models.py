@@ -56,6 +56,23 @@ class GradientModel(abc.ABC):
     def load(cls, path: Path) -> GradientModel: ...
 
 
+def save_module(module: nn.Module, path: Path) -> None:
+    """Write a torch module's state dict as a compressed npz (small, no pickle)."""
+    np.savez_compressed(path, **{k: v.detach().numpy() for k, v in module.state_dict().items()})
+
+
+def load_module(module: nn.Module, path: Path, what: str) -> nn.Module:
+    """Fill ``module`` from an npz written by :func:`save_module`; a missing, torn or
+    mismatched file raises EstimationError naming the file and ``what`` it should hold."""
+    try:
+        data = np.load(path)
+        module.load_state_dict({k: torch.from_numpy(np.array(data[k])) for k in data.files})
+    except (OSError, ValueError, KeyError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0][:200]  # torch lists every key after this
+        raise EstimationError(f"{path}: cannot read {what} weights ({first})") from exc
+    return module
+
+
 class PixelMLP(nn.Module):
     """5 → 32 → 32 → 32 → 2 with ReLU (gs_sdk's calibration network)."""
 
@@ -104,22 +121,11 @@ class MLPGradientModel(GradientModel):
         return out[:, 0].reshape(h, w), out[:, 1].reshape(h, w)
 
     def save(self, path: Path) -> None:
-        arrays = {k: v.detach().numpy() for k, v in self.module.state_dict().items()}
-        np.savez_compressed(path, **arrays)
+        save_module(self.module, path)
 
     @classmethod
     def load(cls, path: Path) -> MLPGradientModel:
-        try:
-            data = np.load(path)
-        except (OSError, ValueError) as exc:
-            raise EstimationError(f"{path}: cannot read MLP weights ({exc})") from exc
-        module = PixelMLP()
-        state = {k: torch.from_numpy(data[k]) for k in data.files}
-        try:
-            module.load_state_dict(state)
-        except RuntimeError as exc:
-            raise EstimationError(f"{path}: weights do not fit the MLP ({exc})") from exc
-        return cls(module)
+        return cls(load_module(PixelMLP(), path, "MLP"))
 
 
 class LUTGradientModel(GradientModel):

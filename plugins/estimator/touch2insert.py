@@ -9,8 +9,8 @@
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
 that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
-(``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (torch
-the cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel).
+(``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
+cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel).
 """
 
 from __future__ import annotations
