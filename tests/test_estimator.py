@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from cell.contracts import PluginContext, TactileFrame
 from cell.errors import EstimationError
@@ -11,9 +12,9 @@ from cell.geometry import SE2, pose_error, rounded_rectangle
 from plugins.estimator import filtering
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
-from plugins.estimator.registration import multi_start_icp
+from plugins.estimator.registration import GridNearest, multi_start_icp
 from plugins.estimator.touch2insert import Touch2InsertEstimator
-from plugins.sensor.heightmap import part_height_map
+from plugins.sensor.heightmap import part_height_map, pixel_grid_mm
 from plugins.sensor.noise import NoiseModel
 from plugins.sensor.taxim_sensor import MM_PER_PIXEL, no_contact_image, render
 
@@ -51,6 +52,34 @@ def test_icp_recovers_a_known_transform(rng):
     hyps = multi_start_icp(pts, truth.apply(pts), 10.0, 50, 0.05)
     trans, rot = pose_error(hyps[0].transform, truth, 180)
     assert trans < 1e-3 and rot < 1e-2
+
+
+def test_grid_nearest_finds_the_nearest_point_to_within_a_cell(rng):
+    pts = rng.uniform([-4.0, -1.5], [4.0, 1.5], (1500, 2))
+    grid = GridNearest(pts, cell_mm=0.02)
+    queries = rng.uniform([-5.0, -2.5], [5.0, 2.5], (5000, 2))
+    exact, _ = cKDTree(pts).query(queries)
+    found, idx = grid.query(queries)
+    assert np.allclose(found, np.linalg.norm(queries - pts[idx], axis=1))
+    assert (found - exact).max() < 2 * 0.02  # the cell of the query, and of the point
+    assert np.mean(found - exact < 1e-9) > 0.85  # most are the very nearest
+
+
+def test_plateau_threshold_cuts_a_tilted_face_evenly(rng):
+    # a 4 × 1.2 mm face whose reconstructed height tilts from 0.25 to 0.75 mm, soft walls
+    mpp = 0.05
+    xy = pixel_grid_mm(120, 160, mpp).reshape(120, 160, 2)
+    inside = np.clip((0.6 - np.abs(xy[..., 1])) / 0.15, 0, 1) * np.clip(
+        (2.0 - np.abs(xy[..., 0])) / 0.15, 0, 1
+    )
+    height = inside * (0.5 + 0.125 * xy[..., 0]) + rng.normal(0, 0.01, (120, 160))
+    fixed = filtering.points_above(height, mpp, 0.3)
+    plateau = filtering.points_above(
+        height, mpp, filtering.plateau_threshold(height, mpp, 0.6, 0.8, 0.1)
+    )
+    assert fixed[:, 0].mean() > 0.15  # the fixed cut eats into the low end
+    assert abs(plateau[:, 0].mean()) < 0.05 and abs(plateau[:, 1].mean()) < 0.02
+    assert np.ptp(plateau[:, 0]) > 3.5  # and the face is kept end to end
 
 
 def test_grid_subsample_keeps_one_mean_point_per_occupied_cell(rng):
@@ -142,6 +171,18 @@ def test_estimator_without_contact_raises(recipes):
 def test_estimator_rejects_unknown_params(recipes):
     with pytest.raises(EstimationError, match="unknown params"):
         Touch2InsertEstimator({"gradient_modle": "mlp"}, PluginContext(recipes["usb_c"], 0))
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"threshold": "relative"}, "threshold must be one of"),
+        ({"plateau_fraction": 1.5}, "(0, 1)"),
+    ],
+)
+def test_estimator_rejects_a_bad_threshold_setting(recipes, params, message):
+    with pytest.raises(EstimationError, match=message):
+        Touch2InsertEstimator(params, PluginContext(recipes["usb_c"], 0))
 
 
 def test_oracle_refuses_frames_without_simulator_truth(recipes):

@@ -85,11 +85,35 @@ def threshold_points(cloud: np.ndarray, z_threshold_mm: float) -> np.ndarray:
     return cloud[cloud[:, 2] > z_threshold_mm, :2]
 
 
-def points_above(height_mm: np.ndarray, mm_per_pixel: float, z_threshold_mm: float) -> np.ndarray:
-    """Sensor-frame (x, y) in mm, (N, 2), of the pixels higher than ``z_threshold_mm``: the
-    same as :func:`threshold_points` of :func:`height_to_points`, without the full cloud."""
-    rows, cols = np.nonzero(height_mm > z_threshold_mm)
+def points_above(
+    height_mm: np.ndarray, mm_per_pixel: float, threshold_mm: float | np.ndarray
+) -> np.ndarray:
+    """Sensor-frame (x, y) in mm, (N, 2), of the pixels higher than ``threshold_mm`` (a
+    scalar, or a per-pixel map (H, W)): the same as :func:`threshold_points` of
+    :func:`height_to_points`, without the full cloud."""
+    rows, cols = np.nonzero(height_mm > threshold_mm)
     return np.column_stack(pixel_to_mm(rows, cols, height_mm.shape, mm_per_pixel))
+
+
+def plateau_threshold(
+    height_mm: np.ndarray,
+    mm_per_pixel: float,
+    fraction: float,
+    radius_mm: float,
+    floor_mm: float,
+) -> np.ndarray:
+    """A per-pixel threshold (H, W), mm: ``fraction`` of the highest (lightly smoothed)
+    height within ``radius_mm``, and never below ``floor_mm``.
+
+    A fixed threshold cuts a wall wherever the reconstruction puts that wall's height; the
+    gradient models underestimate steep walls unevenly (one wall of a face may come out at
+    0.2 mm, the opposite one at 0.4 mm) and Poisson integration tilts a long plateau. Cutting
+    each wall at the same fraction of its own nearby plateau puts the cut at the same place
+    on every wall. ``floor_mm`` keeps the untouched gel's noise out.
+    """
+    smooth = ndimage.gaussian_filter(height_mm, 1.0)
+    size = 2 * max(1, int(round(radius_mm / mm_per_pixel))) + 1
+    return np.maximum(floor_mm, fraction * ndimage.maximum_filter(smooth, size=size))
 
 
 def hull_area(points: np.ndarray) -> float:

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from cell.geometry import SE2, wrap_deg
@@ -82,9 +82,11 @@ class GridNearest:
     """Nearest-neighbour look-up of a 2-D cloud on a fine grid (a distance transform).
 
     Built once per cloud: every grid cell stores the index of the cloud point nearest to it
-    (``scipy.ndimage.distance_transform_edt`` on the occupied cells), so a query of any number
-    of points, for all ICP starts at once, is one array index. Correspondences are exact to
-    within half a cell; the winning hypothesis is refined with an exact KD-tree afterwards.
+    (OpenCV's labelled distance transform of the occupied cells: ~2× faster here than
+    ``scipy.ndimage.distance_transform_edt``, and its nearest cell is off by at most a
+    fraction of a cell), so a query of any number of points, for all ICP starts at once, is
+    one array index. Correspondences are exact to within about a cell; the winning
+    hypothesis is refined with an exact KD-tree afterwards.
     """
 
     def __init__(self, points: np.ndarray, cell_mm: float = 0.02, margin_mm: float = 2.0):
@@ -95,10 +97,13 @@ class GridNearest:
         ij = np.floor((points - self.origin) / cell_mm).astype(int)
         owner = np.full((size[1], size[0]), -1, np.int64)
         owner[ij[:, 1], ij[:, 0]] = np.arange(len(points))
-        ri, ci = ndimage.distance_transform_edt(
-            owner < 0, return_distances=False, return_indices=True
+        free = (owner < 0).astype(np.uint8)
+        _, labels = cv2.distanceTransformWithLabels(
+            free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE, labelType=cv2.DIST_LABEL_PIXEL
         )
-        self.index = owner[ri, ci]
+        # DIST_LABEL_PIXEL numbers the occupied cells 1, 2, … in row-major order
+        owners = np.concatenate([[0], owner[free == 0]])
+        self.index = owners[labels]
         self.shape = owner.shape
 
     def nearest_index(self, pts: np.ndarray) -> np.ndarray:
@@ -143,7 +148,9 @@ def multi_start_icp(
     The starts iterate together on grid look-ups. After ``prune_after`` iterations only the
     ``keep_starts`` with the lowest mean residual iterate on (the others keep their pose and
     are scored as they stand; a rival among them is refined by :func:`margin_to_rival`).
-    The winner (by symmetric inlier ratio) is then refined with exact KD-tree correspondences.
+    The winner (by symmetric inlier ratio) is then refined with exact KD-tree correspondences
+    (grid look-ups are not enough there: point-to-point ICP creeps along a filled cloud, and
+    their cell-sized noise moves where it stops by a few hundredths of a mm).
     """
     if len(peg) < 3 or len(hole) < 3:
         return []

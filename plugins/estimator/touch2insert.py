@@ -1,8 +1,12 @@
 """The Touch2Insert estimator (``touch2insert``): the paper's pipeline, section by section.
 
 1. Reconstruct (IV-A): gradient model → Poisson (DCT) → height (mm), background subtracted.
-2. Filter (IV-B): flip the hole, keep points higher than ``z_threshold_mm``, project to 2-D,
-   DBSCAN the hole points and drop the cluster with the largest convex hull.
+2. Filter (IV-B): flip the hole, keep points higher than a threshold, project to 2-D,
+   DBSCAN the hole points and drop the cluster with the largest convex hull. The threshold
+   is ``threshold: plateau`` (default): ``plateau_fraction`` of the highest height within
+   ``plateau_radius_mm``, at least ``height_floor_mm`` (see
+   :func:`filtering.plateau_threshold`); or ``threshold: fixed``: the paper's fixed
+   ``z_threshold_mm`` of the recipe.
 3. Register (IV-C): 2-D ICP from ``360 / icp_init_step_deg`` initial rotations; the
    hypothesis with the highest inlier ratio gives ``T_sp_sh``.
 
@@ -36,7 +40,12 @@ PARAMS = {
     "subsample_mm",
     "level_sigma_mm",
     "threads",
+    "threshold",
+    "plateau_fraction",
+    "plateau_radius_mm",
+    "height_floor_mm",
 }
+THRESHOLDS = ("plateau", "fixed")
 
 
 class Touch2InsertEstimator(Estimator):
@@ -62,6 +71,18 @@ class Touch2InsertEstimator(Estimator):
         # Gaussian width (mm) of the reference surface that removes integration drift
         # (see filtering.masked_level); None = the paper's global levels.
         self.level_sigma_mm = params.get("level_sigma_mm", 2.0)
+        self.threshold = str(params.get("threshold", "plateau"))
+        if self.threshold not in THRESHOLDS:
+            raise EstimationError(
+                f"touch2insert: threshold must be one of {THRESHOLDS}, got {self.threshold!r}"
+            )
+        self.plateau_fraction = float(params.get("plateau_fraction", 0.6))
+        if not 0.0 < self.plateau_fraction < 1.0:
+            raise EstimationError(
+                f"touch2insert: plateau_fraction must be in (0, 1), got {self.plateau_fraction}"
+            )
+        self.plateau_radius_mm = float(params.get("plateau_radius_mm", 0.8))
+        self.height_floor_mm = float(params.get("height_floor_mm", 0.1))
 
     def health(self) -> dict[str, Any]:
         return {"ok": True, "gradient_model": self.model_name}
@@ -94,22 +115,30 @@ class Touch2InsertEstimator(Estimator):
         hole_h, hole_pts = self.hole_cloud(hole_raw, hole)
         return peg_h, hole_h, peg_pts, hole_pts
 
+    def cut_mm(self, height_mm: np.ndarray, frame: TactileFrame) -> float | np.ndarray:
+        """The height threshold (mm) for a relative height map (H, W): a scalar or (H, W)."""
+        if self.threshold == "fixed":
+            return self.recipe.process.z_threshold_mm
+        return filtering.plateau_threshold(
+            height_mm,
+            frame.mm_per_pixel,
+            self.plateau_fraction,
+            self.plateau_radius_mm,
+            self.height_floor_mm,
+        )
+
     def peg_cloud(self, peg_raw: np.ndarray, peg: TactileFrame) -> tuple[np.ndarray, np.ndarray]:
         """Peg height above the untouched gel (H, W) and its thinned cross-section (N, 2), mm."""
-        proc = self.recipe.process
         peg_h = filtering.peg_relative_height(peg_raw, peg.mm_per_pixel, self.level_sigma_mm)
-        peg_pts = filtering.points_above(peg_h, peg.mm_per_pixel, proc.z_threshold_mm)
+        peg_pts = filtering.points_above(peg_h, peg.mm_per_pixel, self.cut_mm(peg_h, peg))
         return peg_h, filtering.grid_subsample(peg_pts, self.subsample_mm)
 
     def hole_cloud(self, hole_h: np.ndarray, hole: TactileFrame) -> tuple[np.ndarray, np.ndarray]:
         """The hole's indentation (H, W) as given and its cross-section (N, 2), mm: flipped,
         thresholded, thinned, background cluster removed."""
         proc = self.recipe.process
-        hole_pts = filtering.points_above(
-            filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm),
-            hole.mm_per_pixel,
-            proc.z_threshold_mm,
-        )
+        flipped = filtering.flipped_hole_height(hole_h, hole.mm_per_pixel, self.level_sigma_mm)
+        hole_pts = filtering.points_above(flipped, hole.mm_per_pixel, self.cut_mm(flipped, hole))
         hole_pts = filtering.grid_subsample(hole_pts, self.subsample_mm)
         hole_pts, _ = filtering.remove_background(
             hole_pts,
@@ -130,7 +159,7 @@ class Touch2InsertEstimator(Estimator):
         """Step 3: multi-start ICP of the filtered clouds into an :class:`Estimate`."""
         proc = self.recipe.process
         if len(peg_pts) < 10:
-            raise EstimationError(f"only {len(peg_pts)} peg points above z_threshold_mm")
+            raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
         if len(hole_pts) < 10:
             raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
         hyps = multi_start_icp(
