@@ -54,6 +54,16 @@ def inlier_ratio(
     return 0.5 * (np.isfinite(d_ph).mean() + np.isfinite(d_hp).mean())
 
 
+def rotation_about(angle_rad: float, centre: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """The SE(2) matrix (3×3) that rotates by ``angle_rad`` about ``centre`` (2,) and then
+    moves by ``shift`` (2,), mm."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    m = np.eye(3)
+    m[:2, :2] = ((c, -s), (s, c))
+    m[:2, 2] = centre + shift - m[:2, :2] @ centre
+    return m
+
+
 def icp_2d(
     peg: np.ndarray,
     hole: np.ndarray,
@@ -61,14 +71,37 @@ def icp_2d(
     start: np.ndarray,
     max_iterations: int,
     tolerance_mm: float = 1e-4,
+    max_extrapolation: float = 5.0,
 ) -> tuple[np.ndarray, float]:
-    """Point-to-point ICP from ``start`` (3×3); returns the transform and the final RMS (mm)."""
+    """Point-to-point ICP from ``start`` (3×3); returns the transform and the final RMS (mm).
+
+    Accelerated as Besl & McKay (1992, Sec. IV-C) propose: point-to-point ICP creeps along
+    a filled cloud in ever shorter, aligned steps, so when two successive updates (rotation
+    about the cloud's centroid, scaled by its RMS radius, and shift) point the same way and
+    the newer is ``r`` times the older, it is extended by ``1 / (1 − r)`` (the steps still to
+    come, summed; at most ``max_extrapolation``). The fixed point is the same, reached in
+    fewer iterations.
+    """
     m = start.copy()
     rms = np.inf
+    radius = float(np.sqrt(((peg - peg.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    previous = None
     for _ in range(max_iterations):
         moved = peg @ m[:2, :2].T + m[:2, 2]
         dist, idx = hole_tree.query(moved)
         step = best_rigid_2d(moved, hole[idx])
+        centre = moved.mean(axis=0)
+        angle = float(np.arctan2(step[1, 0], step[0, 0]))
+        shift = step[:2, :2] @ centre + step[:2, 2] - centre
+        update = np.array([angle * radius, *shift])
+        if previous is not None and max_extrapolation > 1.0:
+            norm, prev_norm = np.linalg.norm(update), np.linalg.norm(previous)
+            aligned = update @ previous > 0.98 * norm * prev_norm
+            if aligned and 0.0 < norm < prev_norm:
+                gain = min(max_extrapolation, prev_norm / (prev_norm - norm))
+                step = rotation_about(angle * gain, centre, shift * gain)
+                update = update * gain
+        previous = update
         m = step @ m
         new_rms = float(np.sqrt(np.mean(dist**2)))
         if abs(rms - new_rms) < tolerance_mm:
