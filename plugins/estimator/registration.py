@@ -172,8 +172,8 @@ def multi_start_icp(
     inlier_mm: float,
     refine_iterations: int = 30,
     coarse_points: int = 300,
-    prune_after: int = 10,
-    keep_starts: int = 12,
+    prune_after: int = 6,
+    keep_starts: int = 6,
 ) -> list[Hypothesis]:
     """ICP from every initial rotation, all starts in one vectorised solve; best first.
 
