@@ -12,7 +12,7 @@ from cell.geometry import SE2, pose_error, rounded_rectangle
 from plugins.estimator import filtering
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
-from plugins.estimator.registration import GridNearest, multi_start_icp
+from plugins.estimator.registration import GridNearest, icp_2d, multi_start_icp
 from plugins.estimator.touch2insert import Touch2InsertEstimator
 from plugins.sensor.heightmap import part_height_map, pixel_grid_mm
 from plugins.sensor.noise import NoiseModel
@@ -52,6 +52,34 @@ def test_icp_recovers_a_known_transform(rng):
     hyps = multi_start_icp(pts, truth.apply(pts), 10.0, 50, 0.05)
     trans, rot = pose_error(hyps[0].transform, truth, 180)
     assert trans < 1e-3 and rot < 1e-2
+
+
+def test_accelerated_icp_converges_in_fewer_iterations():
+    import shapely
+
+    rng = np.random.default_rng(0)  # a draw whose plain ICP converges (not every one does)
+    shape = rounded_rectangle(8.0, 2.4, 1.0)
+    pts = rng.uniform([-4, -1.2], [4, 1.2], (2000, 2))
+    peg = pts[shapely.contains_xy(shape, pts[:, 0], pts[:, 1])]
+    truth = SE2(0.3, -0.2, 2.0)
+    hole = truth.apply(peg)
+
+    class CountingTree:
+        def __init__(self, points):
+            self.tree, self.queries = cKDTree(points), 0
+
+        def query(self, x):
+            self.queries += 1
+            return self.tree.query(x)
+
+    queries = {}
+    for gain in (1.0, 5.0):
+        tree = CountingTree(hole)
+        m, _ = icp_2d(peg, hole, tree, np.eye(3), 500, 1e-9, gain)
+        trans, rot = pose_error(SE2.from_matrix(m), truth, 180)
+        assert trans < 1e-6 and rot < 1e-5
+        queries[gain] = tree.queries
+    assert queries[5.0] < 0.7 * queries[1.0]
 
 
 def test_grid_nearest_finds_the_nearest_point_to_within_a_cell(rng):

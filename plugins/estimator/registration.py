@@ -75,12 +75,13 @@ def icp_2d(
 ) -> tuple[np.ndarray, float]:
     """Point-to-point ICP from ``start`` (3×3); returns the transform and the final RMS (mm).
 
-    Accelerated as Besl & McKay (1992, Sec. IV-C) propose: point-to-point ICP creeps along
+    Accelerated after Besl & McKay's (1992) accelerated ICP: point-to-point ICP creeps along
     a filled cloud in ever shorter, aligned steps, so when two successive updates (rotation
     about the cloud's centroid, scaled by its RMS radius, and shift) point the same way and
     the newer is ``r`` times the older, it is extended by ``1 / (1 − r)`` (the steps still to
-    come, summed; at most ``max_extrapolation``). The fixed point is the same, reached in
-    fewer iterations.
+    come, summed; at most ``max_extrapolation``; 1 turns it off). It reaches the same
+    minimum in about half the iterations; on a lattice-like cloud, whose objective has
+    ripples, it can stop in a neighbouring one.
     """
     m = start.copy()
     rms = np.inf
