@@ -152,6 +152,17 @@ def test_background_removal_drops_the_largest_hull_cluster(rng):
     assert np.abs(kept).max() < 1.0  # only the central blob survives
 
 
+def test_a_speck_inside_the_view_does_not_replace_an_opening_cut_by_the_border(rng):
+    view = (-9.0, 9.0, -7.0, 7.0)
+    opening = np.column_stack([rng.uniform(-1.0, 1.0, 600), rng.uniform(4.0, 7.0, 600)])
+    speck = rng.normal([2.0, -3.0], 0.03, (7, 2))
+    cloud = np.vstack([opening, speck])
+    fooled, _ = filtering.remove_background(cloud, 0.3, 3, view)
+    assert len(fooled) == 7  # without a minimum size the speck is "the" inner cluster
+    kept, _ = filtering.remove_background(cloud, 0.3, 3, view, min_points=60)
+    assert len(kept) == 600 and kept[:, 1].min() >= 4.0
+
+
 def _frames(recipe, T_s_p, T_s_h, seed):
     noise = NoiseModel(1.0, 0.01, 0.01, np.random.default_rng(seed))
     bg = TactileFrame(noise.apply(no_contact_image()), MM_PER_PIXEL, 0.0)

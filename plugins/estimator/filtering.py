@@ -174,6 +174,7 @@ def remove_background(
     view_mm: tuple[float, float, float, float] | None = None,
     border_mm: float = 0.15,
     min_fraction: float = 0.1,
+    min_points: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Cluster the hole points with DBSCAN and drop the background.
 
@@ -183,12 +184,17 @@ def remove_background(
     every cluster that reaches the image border (background surrounds a finite face and runs
     off the view), and clusters smaller than ``min_fraction`` of the largest survivor are
     dropped as artefacts. Where every cluster reaches the border (an opening cut by the view),
-    the paper's rule applies. Noise points (label −1) are dropped. Returns
+    the paper's rule applies. Noise points (label −1) are dropped. Clusters of fewer than
+    ``min_points`` points are dropped first, as noise: a speck inside the view must not pass
+    for the opening while the opening itself, cut by the view, reaches the border. Returns
     ``(kept_points, labels)``.
     """
     if len(points) == 0:
         return points, np.zeros(0, int)
     labels = dbscan_labels(points, eps_mm, min_samples)
+    if min_points > 1:
+        sizes = np.bincount(labels + 1)  # index 0 counts the noise label −1
+        labels = np.where(sizes[labels + 1] >= min_points, labels, -1)
     clusters = [c for c in np.unique(labels) if c >= 0]
     if len(clusters) <= 1:
         return points[labels >= 0], labels

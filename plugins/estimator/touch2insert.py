@@ -83,6 +83,10 @@ class Touch2InsertEstimator(Estimator):
             )
         self.plateau_radius_mm = float(params.get("plateau_radius_mm", 0.8))
         self.height_floor_mm = float(params.get("height_floor_mm", 0.1))
+        # a hole cluster with less than a tenth of the peg's cross-section cannot be the
+        # opening (the recipe's outline area in subsampling cells)
+        peg_area_mm2 = float(self.recipe.peg.outline_polygon().area)
+        self.min_opening_points = int(0.1 * peg_area_mm2 / self.subsample_mm**2)
 
     def health(self) -> dict[str, Any]:
         return {"ok": True, "gradient_model": self.model_name}
@@ -145,6 +149,7 @@ class Touch2InsertEstimator(Estimator):
             proc.dbscan_eps_mm,
             proc.dbscan_min_samples,
             filtering.view_bounds_mm(hole_h.shape, hole.mm_per_pixel),
+            min_points=self.min_opening_points,
         )
         return hole_h, hole_pts
 
