@@ -160,6 +160,8 @@ class Process(StrictModel):
 
     approach_height_mm: PositiveMm = 5.0
     press_depth_mm: Annotated[float, Field(gt=0, le=2.0)] = 0.8
+    # the paper's fixed height cut; the touch2insert estimator uses it with `threshold: fixed`
+    # (its default, `threshold: plateau`, cuts at a fraction of the local plateau instead)
     z_threshold_mm: PositiveMm = 0.25
     dbscan_eps_mm: PositiveMm = 0.25
     dbscan_min_samples: Annotated[int, Field(ge=1)] = 6
