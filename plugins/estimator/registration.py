@@ -28,19 +28,31 @@ class Hypothesis:
     start_deg: float
 
 
-def best_rigid_2d(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Least-squares SE(2) (3×3) mapping ``src`` (N, 2) onto ``dst`` (N, 2).
+def rigid_2d_parts(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The least-squares SE(2) mapping ``src`` (N, 2) onto ``dst`` (N, 2), as the rotation
+    (rad) about ``src``'s centroid and the shift (mm) of that centroid onto ``dst``'s.
 
     The 2-D closed form of Umeyama's solution (no scale): the angle is
     ``atan2(Σ a×b, Σ a·b)`` over the centred point pairs.
     """
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
     cross = (src - cs).T @ (dst - cd)
-    ang = np.arctan2(cross[0, 1] - cross[1, 0], cross[0, 0] + cross[1, 1])
-    c, s = np.cos(ang), np.sin(ang)
+    angle = float(np.arctan2(cross[0, 1] - cross[1, 0], cross[0, 0] + cross[1, 1]))
+    return angle, cs, cd - cs
+
+
+def best_rigid_2d(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Least-squares SE(2) (3×3) mapping ``src`` (N, 2) onto ``dst`` (N, 2)."""
+    return rotation_about(*rigid_2d_parts(src, dst))
+
+
+def rotation_about(angle_rad: float, centre: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """The SE(2) matrix (3×3) that rotates by ``angle_rad`` about ``centre`` (2,) and then
+    moves by ``shift`` (2,), mm."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
     m = np.eye(3)
     m[:2, :2] = ((c, -s), (s, c))
-    m[:2, 2] = cd - m[:2, :2] @ cs
+    m[:2, 2] = centre + shift - m[:2, :2] @ centre
     return m
 
 
@@ -52,16 +64,6 @@ def inlier_ratio(
     d_ph, _ = hole_tree.query(moved_peg, distance_upper_bound=inlier_mm)
     d_hp, _ = cKDTree(moved_peg).query(hole, distance_upper_bound=inlier_mm)
     return 0.5 * (np.isfinite(d_ph).mean() + np.isfinite(d_hp).mean())
-
-
-def rotation_about(angle_rad: float, centre: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """The SE(2) matrix (3×3) that rotates by ``angle_rad`` about ``centre`` (2,) and then
-    moves by ``shift`` (2,), mm."""
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    m = np.eye(3)
-    m[:2, :2] = ((c, -s), (s, c))
-    m[:2, 2] = centre + shift - m[:2, :2] @ centre
-    return m
 
 
 def icp_2d(
@@ -90,20 +92,16 @@ def icp_2d(
     for _ in range(max_iterations):
         moved = peg @ m[:2, :2].T + m[:2, 2]
         dist, idx = hole_tree.query(moved)
-        step = best_rigid_2d(moved, hole[idx])
-        centre = moved.mean(axis=0)
-        angle = float(np.arctan2(step[1, 0], step[0, 0]))
-        shift = step[:2, :2] @ centre + step[:2, 2] - centre
+        angle, centre, shift = rigid_2d_parts(moved, hole[idx])
         update = np.array([angle * radius, *shift])
+        gain = 1.0
         if previous is not None and max_extrapolation > 1.0:
             norm, prev_norm = np.linalg.norm(update), np.linalg.norm(previous)
             aligned = update @ previous > 0.98 * norm * prev_norm
             if aligned and 0.0 < norm < prev_norm:
                 gain = min(max_extrapolation, prev_norm / (prev_norm - norm))
-                step = rotation_about(angle * gain, centre, shift * gain)
-                update = update * gain
-        previous = update
-        m = step @ m
+        previous = update * gain
+        m = rotation_about(angle * gain, centre, shift * gain) @ m
         new_rms = float(np.sqrt(np.mean(dist**2)))
         if abs(rms - new_rms) < tolerance_mm:
             rms = new_rms
