@@ -35,7 +35,7 @@ BENCH_OUT := docs/benchmarks
 benchmarks: $(STAMP)
 	$(BIN)/cell bench reconstruction --out $(BENCH_OUT)
 	$(BIN)/cell bench estimation --model mlp --model lut --out $(BENCH_OUT)
-	$(BIN)/cell bench estimation --method touch2insert --model cnn --out $(BENCH_OUT)/cnn
+	$(BIN)/cell bench estimation --method touch2insert --method touch2insert+retouch --model cnn --out $(BENCH_OUT)/cnn
 	$(BIN)/cell bench estimation --sweep --model cnn --out $(BENCH_OUT)
 	$(BIN)/cell bench insertion --cycles 100 --out $(BENCH_OUT)
 	$(BIN)/python -m cell.benchdoc $(BENCH_OUT) > docs/benchmarks.md

@@ -93,6 +93,8 @@ def cause_sentence(a: Audit) -> str:
             text += f" (recipe minimum {a.min_confidence:.2f})"
         if est.get("ambiguous"):
             text += f", ambiguous (margin {est.get('margin', 0):.2f})"
+        if est.get("opening_cut_by_view"):
+            text += ", hole opening cut by the edge of the view"
         if est.get("oracle"):
             text += ", ORACLE estimator"
         parts.append(text)

@@ -16,7 +16,8 @@ SECTIONS = (
     ("estimation", "cell bench estimation --model mlp --model lut --out docs/benchmarks"),
     (
         "cnn/estimation",
-        "cell bench estimation --method touch2insert --model cnn --out docs/benchmarks/cnn",
+        "cell bench estimation --method touch2insert --method touch2insert+retouch --model cnn "
+        "--out docs/benchmarks/cnn",
     ),
     ("sweep", "cell bench estimation --sweep --model cnn --out docs/benchmarks"),
     ("insertion", "cell bench insertion --cycles 100 --out docs/benchmarks"),

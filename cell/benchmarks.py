@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from cell.benchdata import TouchDataset
+from cell.benchdata import TouchDataset, touch_dataset
 from cell.contracts import PluginContext
 from cell.errors import CellError
 from cell.geometry import SE2, pose_error
@@ -174,7 +174,8 @@ class PoseError:
     estimate: SE2 | None = None
 
 
-def _t2i(recipe, model: str):
+def t2i_estimator(recipe, model: str):
+    """The touch2insert estimator with gradient model ``model`` and default params."""
     from plugins.estimator.touch2insert import Touch2InsertEstimator
 
     return Touch2InsertEstimator({"gradient_model": model}, PluginContext(recipe, 0, None))
@@ -185,14 +186,15 @@ def estimation_methods(recipe, models: list[str]) -> dict[str, Callable]:
     from plugins.estimator import baselines
 
     methods: dict[str, Callable] = {}
-    estimators = {m: _t2i(recipe, m) for m in models}
+    estimators = {m: t2i_estimator(recipe, m) for m in models}
     for m, est in estimators.items():
         methods[f"touch2insert[{m}]"] = lambda p, h, b, est=est: est.estimate(p, h, b).T_sp_sh
     gt = estimators[models[0]]  # its filtering and registration; its model only for baselines
 
     def ground_truth(p, h, b):
         clouds = gt.clouds_from_heights(p.truth.gel_height_mm, h.truth.gel_height_mm, p, h)
-        return gt.register(*clouds, time.perf_counter(), "gt-height").T_sp_sh
+        t0 = time.perf_counter()
+        return gt.register(*clouds, t0, "gt-height", hole_mm_per_pixel=h.mm_per_pixel).T_sp_sh
 
     methods["gt-height"] = ground_truth
     recon = gt.reconstructor
@@ -235,6 +237,57 @@ def estimation_errors(
     return out
 
 
+def retouched_errors(
+    ds: TouchDataset, estimator, progress: Callable[[], None] | None = None
+) -> tuple[list[PoseError], int]:
+    """touch2insert as the cell runs it: where a hole touch's opening runs out of the view
+    (``opening_cut_by_view``), the hole is touched again with the sensor centred on the
+    estimated hole, and that second estimate counts.
+
+    The second touch is rendered by Taxim at the hole's pose in the moved sensor frame (and
+    cached like the grid); the peg touch is the same. Returns the per-pose errors (seconds:
+    both estimates) and the number of re-touched poses.
+    """
+    bg = ds.background()
+    first: list[PoseError] = []
+    moved: dict[int, SE2] = {}  # pose index → the hole's pose in the re-centred sensor frame
+    for i, truth in enumerate(ds.poses):
+        peg, hole = ds.frames(i)
+        t0 = time.perf_counter()
+        try:
+            est = estimator.estimate(peg, hole, bg)
+        except (CellError, ValueError) as exc:
+            first.append(PoseError(math.nan, math.nan, time.perf_counter() - t0, str(exc)))
+        else:
+            et, er = pose_error(est.T_sp_sh, truth, ds.recipe.symmetry_deg)
+            first.append(PoseError(et, er, time.perf_counter() - t0, "", est.T_sp_sh))
+            centre = est.hole_centre_mm() if est.opening_cut_by_view else None
+            if centre is not None:
+                moved[i] = SE2(float(centre[0]), float(centre[1]), 0.0).inverse() @ truth
+        if progress:
+            progress()
+    if not moved:
+        return first, 0
+    # another touch, so other sensor noise: the dataset seed + 1
+    second = touch_dataset(ds.recipe, list(moved.values()), ds.seed + 1)
+    second.noise_params = ds.noise_params
+    out = list(first)
+    for j, (i, truth) in enumerate(moved.items()):
+        peg, _ = ds.frames(i)
+        _, hole = second.frames(j)
+        t0 = time.perf_counter()
+        try:
+            est = estimator.estimate(peg, hole, bg)
+        except (CellError, ValueError) as exc:
+            spent = first[i].seconds + time.perf_counter() - t0
+            out[i] = PoseError(math.nan, math.nan, spent, f"re-touch: {exc}")
+        else:
+            et, er = pose_error(est.T_sp_sh, truth, ds.recipe.symmetry_deg)
+            spent = first[i].seconds + time.perf_counter() - t0
+            out[i] = PoseError(et, er, spent, "", est.T_sp_sh)
+    return out, len(moved)
+
+
 def error_stats(errors: list[PoseError], round_part: bool) -> dict[str, Any]:
     """Mean, std, p95, worst; a failed pose counts as a miss of 10 mm / 180° (stated)."""
     t = np.array([10.0 if e.failed else e.trans_mm for e in errors])
@@ -267,6 +320,7 @@ ESTIMATION_COLUMNS = [
     "connector",
     "poses",
     "failed",
+    "re-touched",
     "trans mean",
     "trans std",
     "trans p95",
@@ -332,7 +386,7 @@ def estimation_figures(
         ok = [i for i, e in enumerate(errs) if not e.failed]
         if not ok:
             continue
-        est = _t2i(ds.recipe, model)
+        est = t2i_estimator(ds.recipe, model)
         fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
         bg = ds.background()
         for ax, (label, i) in zip(

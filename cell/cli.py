@@ -341,8 +341,9 @@ def bench_estimation(
     poses: int = typer.Option(512, min=1, max=512, help="poses of the paper's 512-pose grid"),
     seed: int = typer.Option(1000, help="sensor-noise seed of the dataset (never tuned on)"),
     method: list[str] = typer.Option(
-        ["touch2insert", "gt-height", "w/o-preprocess", "feature-match"],
-        help="methods (touch2insert runs once per --model)",
+        ["touch2insert", "touch2insert+retouch", "gt-height", "w/o-preprocess", "feature-match"],
+        help="methods (touch2insert runs once per --model); touch2insert+retouch is the cell's "
+        "way: an opening cut by the view is touched again, centred on the estimate",
     ),
     model: list[str] = typer.Option(["cnn", "mlp", "lut"], help="gradient models for touch2insert"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown, CSV and figures"),
@@ -373,6 +374,8 @@ def bench_estimation(
         estimation_figures,
         estimation_methods,
         paper_cells,
+        retouched_errors,
+        t2i_estimator,
     )
 
     _, recipes = _bench_recipes(connector, recipe)
@@ -385,8 +388,10 @@ def bench_estimation(
     for ds in datasets:
         methods = estimation_methods(ds.recipe, model)
         chosen = {k: f for k, f in methods.items() if k.split("[")[0] in method or k in method}
+        retouch = model if "touch2insert+retouch" in method else []
         with _bench_progress(ds.recipe.name) as progress:
-            task = progress.add_task("estimate", total=len(chosen) * len(ds.poses))
+            total = (len(chosen) + len(retouch)) * len(ds.poses)
+            task = progress.add_task("estimate", total=total)
             for name, fn in chosen.items():
                 errs = estimation_errors(
                     ds, fn, ds.recipe.symmetry_deg, lambda task=task: progress.advance(task)
@@ -396,11 +401,23 @@ def bench_estimation(
                 row.update(error_stats(errs, ds.recipe.symmetry_deg == 360))
                 row.update(paper_cells(name, ds.recipe.name))
                 table.rows.append(row)
+            for m in retouch:
+                errs, n = retouched_errors(
+                    ds, t2i_estimator(ds.recipe, m), lambda task=task: progress.advance(task)
+                )
+                name = f"touch2insert[{m}]+retouch"
+                results[(name, ds.recipe.name)] = errs
+                row = {"method": name, "connector": ds.recipe.name, "re-touched": n}
+                row.update(error_stats(errs, ds.recipe.symmetry_deg == 360))
+                table.rows.append(row)
     table.notes += [
         "trans mm, rot degrees (symmetry as the paper: round parts ignore rotation, USB-C and "
         "Lightning modulo 180°), time s per estimate (both reconstructions + registration).",
         "A failed estimate counts as a 10 mm / 180° miss.",
         "gt-height: the rendered gel heights through the same filtering and registration.",
+        "touch2insert[…]+retouch: as the cell runs: where the hole's cross-section reaches the "
+        "edge of the view, a second hole touch centred on the estimate (rendered, sensor noise "
+        "seed + 1) gives the estimate; re-touched counts those poses, time is both estimates.",
         "feature-match stands in for EDTER + OmniGlue (OpenCV Canny + ORB + RANSAC).",
     ]
     if out_dir is not None:

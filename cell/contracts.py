@@ -65,6 +65,9 @@ class Estimate:
     ``T_sp_sh`` maps peg cross-section points in the peg-touch sensor frame onto the hole in
     the hole-touch sensor frame (mm, degrees). ``confidence`` is in [0, 1]; ``ambiguous`` is set
     when a hypothesis that is not a symmetric twin of the best scores within the margin.
+    ``opening_cut_by_view`` is set when the hole's cross-section reaches the edge of the view,
+    so part of the opening may lie outside it: the estimate along the cut is the weakest, and
+    the cell re-touches centred on the estimated hole before it inserts.
     """
 
     T_sp_sh: SE2
@@ -78,6 +81,15 @@ class Estimate:
     hole_points_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     peg_height_mm: np.ndarray | None = None
     hole_height_mm: np.ndarray | None = None
+    opening_cut_by_view: bool = False
+
+    def hole_centre_mm(self) -> np.ndarray | None:
+        """Where the estimate puts the centre of the peg's cross-section in the hole-touch
+        sensor frame (2,), mm: the centre of the whole opening, also of a cut one. None
+        without peg points."""
+        if len(self.peg_points_mm) == 0:
+            return None
+        return self.T_sp_sh.apply(self.peg_points_mm.mean(axis=0, keepdims=True))[0]
 
 
 @dataclass

@@ -21,6 +21,7 @@ from cell.errors import LogError
 from cell.geometry import SE2, ee_target, pose_error
 from cell.logread import RunLog, read_log
 from cell.recipe import CellConfig, ConnectorRecipe, from_text, load_cell, load_recipe
+from cell.sequence import retouch_reason
 
 
 @dataclass
@@ -121,6 +122,7 @@ def replay_log(
         "confidence": new.confidence,
         "margin": new.margin,
         "ambiguous": new.ambiguous,
+        "opening_cut_by_view": new.opening_cut_by_view,
         "method": new.method,
     }
     identical = logged is not None and all(
@@ -144,8 +146,9 @@ def replay_log(
             T_h_p = _pose(truth["T_w_hole"]).inverse() @ T_w_ee @ _pose(truth["T_ee_p"])
             out = robot_cls.insertion_at(recipe, T_h_p, cell.robot.params)
             replayed_outcome = "success" if out.success else f"failed: {out.cause}"
-            if new.confidence < recipe.process.min_confidence or new.ambiguous:
-                replayed_outcome = "re-touch (low confidence or ambiguous)"
+            why, _ = retouch_reason(new, recipe.process)
+            if why:
+                replayed_outcome = f"re-touch ({why})"
                 note = (
                     "the replayed estimate would have re-touched; the frames of that "
                     "re-touch do not exist in the log"

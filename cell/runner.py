@@ -236,6 +236,7 @@ class Runner:
                 "theta_deg": est.T_sp_sh.theta_deg,
                 "confidence": est.confidence,
                 "ambiguous": est.ambiguous,
+                "opening_cut_by_view": est.opening_cut_by_view,
             },
             truth,
             error,

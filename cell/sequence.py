@@ -1,12 +1,13 @@
 """The cycle's state machine (``transitions``): one insertion attempt.
 
     idle → grasp_from_jig → approach → touch → estimate → pre_insert → stiffness_insert → done
-                                         ↑________│ (re-touch while confidence is low)
+                                         ↑________│ (re-touch: doubtful, or opening cut by view)
     any working state ── fault / e-stop / timeout / force limit ──► safe ──► aborted
 
 ``grasp_from_jig`` also touches the peg tip while it sits in the jig (the peg frame), then
 grasps it; ``touch`` presses the hole face at the vision-given nominal pose, shifted by
-``retouch_offset_mm`` on every re-touch. ``safe`` stops, retracts to the safe height and
+``retouch_offset_mm`` on every re-touch, or centred on the estimated hole when the opening
+ran out of the view (see :func:`retouch_reason`). ``safe`` stops, retracts to the safe height and
 releases. Every transition is logged before the next state's work begins.
 """
 
@@ -43,6 +44,25 @@ TRANSITIONS = [
     {"trigger": "fault", "source": ["idle", *WORK_STATES], "dest": "safe"},
     {"trigger": "secured", "source": "safe", "dest": "aborted"},
 ]
+
+
+def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
+    """Why the cell should touch the hole again before inserting on ``est`` ("" if it need
+    not), and whether it may insert on ``est`` once its re-touches are spent.
+
+    A confidence below the recipe's ``min_confidence`` or an ambiguous estimate must not be
+    inserted on. A confident estimate whose opening was cut by the edge of the view is
+    re-touched centred on the estimated hole (the cut is where the estimate is weakest), and
+    inserted on if the opening is still cut when the retries are spent.
+    """
+    if est.confidence < process.min_confidence:
+        why = f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
+        return why, False
+    if est.ambiguous:
+        return f"ambiguous (margin {est.margin:.2f})", False
+    if est.opening_cut_by_view:
+        return "hole opening cut by the edge of the view", True
+    return "", True
 
 
 def mermaid_diagram() -> str:
@@ -164,14 +184,19 @@ class Cycle:
         self._log_pose()
 
     def _retouch_pose(self) -> SE2:
-        """Where the sensor presses on a re-touch: centred on what the last touch saw of the
-        hole (a hole cut by the view comes fully into it), else offset by
+        """Where the sensor presses on a re-touch: centred on the estimated hole when the last
+        touch was confident but the opening ran to the edge of the view; else centred on what
+        that touch saw of the hole (a hole cut by the view comes fully into it), else offset by
         ``retouch_offset_mm`` in a square pattern around the nominal pose."""
         proc, n = self.recipe.process, self.record.retouches
         est = self.record.estimate
-        if est is not None and len(est.hole_points_mm):
-            cx, cy = est.hole_points_mm.mean(axis=0)
-            return self._T_w_sh @ SE2(float(cx), float(cy), 0.0)
+        if est is not None:
+            _, trusted = retouch_reason(est, proc)  # a confident estimate places the whole hole
+            centre = est.hole_centre_mm() if trusted else None
+            if centre is None and len(est.hole_points_mm):
+                centre = est.hole_points_mm.mean(axis=0)
+            if centre is not None:
+                return self._T_w_sh @ SE2(float(centre[0]), float(centre[1]), 0.0)
         ang = math.radians(90.0 * (n - 1))
         step = proc.retouch_offset_mm
         return self.frames.T_w_hole_nominal.to_se2() @ SE2(
@@ -205,18 +230,18 @@ class Cycle:
             self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False)
         )
         self._log_frames_and_truth()
-        proc = self.recipe.process
-        if est.confidence >= proc.min_confidence and not est.ambiguous:
+        why, may_insert = retouch_reason(est, self.recipe.process)
+        if not why:
             return "confident"
-        why = (
-            f"confidence {est.confidence:.2f} below recipe minimum {proc.min_confidence:.2f}"
-            if est.confidence < proc.min_confidence
-            else f"ambiguous (margin {est.margin:.2f})"
-        )
-        if r.retouches < proc.retouch_retries:
+        if r.retouches < self.recipe.process.retouch_retries:
             r.retouches += 1
             self.p.logger.event(self.now(), "warning", f"estimate: {why}; re-touch {r.retouches}")
             return "retouch"
+        if may_insert:
+            self.p.logger.event(
+                self.now(), "warning", f"estimate: {why} after {r.retouches} re-touches; inserting"
+            )
+            return "confident"
         raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
 
     def _measured_frames(self) -> tuple[SE2, SE2]:

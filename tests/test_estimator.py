@@ -188,6 +188,19 @@ def test_estimate_on_rendered_pairs_is_at_least_as_good_as_the_paper(recipes, na
         assert 0.0 <= est.confidence <= 1.0 and est.confidence >= recipe.process.min_confidence
 
 
+def test_an_opening_run_out_of_the_view_is_flagged_and_a_centred_one_is_not(recipes):
+    recipe = recipes["usb_c"]
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    # the receptacle stands across the view's short side, 0.6 mm of its length outside
+    peg, hole, bg = _frames(recipe, SE2(), SE2(0.5, -3.5, 90.0), 7)
+    cut = estimator.estimate(peg, hole, bg)
+    assert cut.opening_cut_by_view
+    centre = cut.hole_centre_mm()
+    assert np.hypot(centre[0] - 0.5, centre[1] + 3.5) < 0.6  # the whole opening's centre
+    peg, hole, bg = _frames(recipe, SE2(), SE2(0.5, -1.0, 90.0), 7)
+    assert not estimator.estimate(peg, hole, bg).opening_cut_by_view
+
+
 def test_parallel_reconstruction_gives_the_sequential_estimate(recipes):
     recipe = recipes["usb_c"]
     peg, hole, bg = _frames(recipe, SE2(0.1, -0.1, 0.0), SE2(1.5, -2.0, 35.0), 5)

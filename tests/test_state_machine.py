@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from cell.contracts import Estimate
+from cell.geometry import SE2
+from cell.logread import read_log
 from cell.runner import Runner
-from cell.sequence import STATES, mermaid_diagram
+from cell.sequence import STATES, mermaid_diagram, retouch_reason
 from tests.conftest import CONNECTORS, SIM_CELL
 from tests.helpers import cell_copy, recipe_copy, states_and_outcome
 
@@ -69,6 +73,37 @@ def test_low_confidence_retouches_then_aborts(tmp_path):
     assert result.retouches == 2
     states, _ = states_and_outcome(result.log)
     assert states.count("touch") == 3
+
+
+def test_retouch_reason_doubts_low_confidence_and_ambiguity_and_re_centres_a_cut_opening(
+    recipes,
+):
+    proc = recipes["usb_c"].process
+
+    def est(confidence=0.9, ambiguous=False, cut=False):
+        return Estimate(
+            SE2(), confidence, confidence, 0.5, ambiguous, "t", 0.0, opening_cut_by_view=cut
+        )
+
+    assert retouch_reason(est(), proc) == ("", True)
+    why, may_insert = retouch_reason(est(confidence=0.1, cut=True), proc)
+    assert "below recipe minimum" in why and not may_insert
+    why, may_insert = retouch_reason(est(ambiguous=True), proc)
+    assert "ambiguous" in why and not may_insert
+    why, may_insert = retouch_reason(est(cut=True), proc)
+    assert "cut by the edge of the view" in why and may_insert
+
+
+def test_an_opening_cut_by_the_view_is_re_touched_centred_and_then_inserted(tmp_path):
+    # seed 0, cycle 9 of the demo: the first touch sees the receptacle run off the view
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    result = runner.run_cycle(9)
+    assert result.outcome == "success" and result.retouches == 1
+    estimates = [m.json() for m in read_log(result.log).topic("/cell/estimate")]
+    assert [e["opening_cut_by_view"] for e in estimates] == [True, False]
+    second = estimates[1]["T_sp_sh"]  # the re-touch was centred on the first estimate
+    assert np.hypot(second["x_mm"], second["y_mm"]) < 1.0
+    assert result.error["trans_mm"] < 0.1
 
 
 def test_emergency_stop_ends_safe(tmp_path):

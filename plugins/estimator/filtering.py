@@ -206,22 +206,29 @@ def remove_background(
 
     kept = paper_rule()
     if view_mm is not None:
-        xmin, xmax, ymin, ymax = view_mm
-
-        def touches_border(c: int) -> bool:
-            p = points[labels == c]
-            return bool(
-                (p[:, 0].min() < xmin + border_mm)
-                or (p[:, 0].max() > xmax - border_mm)
-                or (p[:, 1].min() < ymin + border_mm)
-                or (p[:, 1].max() > ymax - border_mm)
-            )
-
-        inner = [c for c in clusters if not touches_border(c)]
+        inner = [
+            c for c in clusters if not reaches_view_border(points[labels == c], view_mm, border_mm)
+        ]
         if inner:
             sizes = {c: int((labels == c).sum()) for c in inner}
             kept = [c for c in inner if sizes[c] >= min_fraction * max(sizes.values())]
     return points[np.isin(labels, kept)], labels
+
+
+def reaches_view_border(
+    points: np.ndarray, view_mm: tuple[float, float, float, float], border_mm: float = 0.15
+) -> bool:
+    """True when a cloud (N, 2), mm, comes within ``border_mm`` of the edge of the view
+    ``(xmin, xmax, ymin, ymax)``: what it belongs to may go on outside the view."""
+    if len(points) == 0:
+        return False
+    xmin, xmax, ymin, ymax = view_mm
+    return bool(
+        (points[:, 0].min() < xmin + border_mm)
+        or (points[:, 0].max() > xmax - border_mm)
+        or (points[:, 1].min() < ymin + border_mm)
+        or (points[:, 1].max() > ymax - border_mm)
+    )
 
 
 def view_bounds_mm(

@@ -12,6 +12,8 @@
 
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
 that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity_margin``.
+``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
+estimate's largest errors are there: the cut end pulls the peg cloud along its length).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel).
@@ -158,10 +160,25 @@ class Touch2InsertEstimator(Estimator):
             raise EstimationError("touch2insert needs the sensor's no-contact background frame")
         t0 = time.perf_counter()
         clouds = self.filtered_clouds(peg, hole, background)
-        return self.register(*clouds, t0, f"touch2insert[{self.model_name}]")
+        return self.register(
+            *clouds, t0, f"touch2insert[{self.model_name}]", hole_mm_per_pixel=hole.mm_per_pixel
+        )
 
-    def register(self, peg_h, hole_h, peg_pts, hole_pts, t0: float, method: str) -> Estimate:
-        """Step 3: multi-start ICP of the filtered clouds into an :class:`Estimate`."""
+    def register(
+        self,
+        peg_h,
+        hole_h,
+        peg_pts,
+        hole_pts,
+        t0: float,
+        method: str,
+        hole_mm_per_pixel: float | None = None,
+    ) -> Estimate:
+        """Step 3: multi-start ICP of the filtered clouds into an :class:`Estimate`.
+
+        With ``hole_mm_per_pixel`` (the hole frame's scale) it also tells whether the hole
+        cloud reaches the edge of the hole map's view (``opening_cut_by_view``).
+        """
         proc = self.recipe.process
         if len(peg_pts) < 10:
             raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
@@ -184,6 +201,9 @@ class Touch2InsertEstimator(Estimator):
             max(0.5, 5 * proc.icp_inlier_distance_mm),
         )
         transform = best.transform
+        cut = hole_mm_per_pixel is not None and filtering.reaches_view_border(
+            hole_pts, filtering.view_bounds_mm(hole_h.shape, hole_mm_per_pixel)
+        )
         if self.recipe.symmetry_deg == 360:  # a round part has no rotation to estimate
             transform = canonical_round(transform, anchor)
         return Estimate(
@@ -198,4 +218,5 @@ class Touch2InsertEstimator(Estimator):
             hole_points_mm=hole_pts,
             peg_height_mm=peg_h,
             hole_height_mm=hole_h,
+            opening_cut_by_view=bool(cut),
         )

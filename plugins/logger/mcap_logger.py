@@ -191,6 +191,7 @@ class McapRunLogger(RunLogger):
                 "inlier_ratio": estimate.inlier_ratio,
                 "margin": estimate.margin,
                 "ambiguous": estimate.ambiguous,
+                "opening_cut_by_view": estimate.opening_cut_by_view,
                 "method": estimate.method,
                 "elapsed_s": estimate.elapsed_s,
                 "oracle": oracle,

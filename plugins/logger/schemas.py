@@ -36,6 +36,10 @@ ESTIMATE_SCHEMA = {
         "inlier_ratio": {"type": "number"},
         "margin": {"type": "number"},
         "ambiguous": {"type": "boolean"},
+        "opening_cut_by_view": {
+            "type": "boolean",
+            "description": "the hole cross-section reaches the edge of the view",
+        },
         "method": {"type": "string"},
         "elapsed_s": {"type": "number"},
         "oracle": {"type": "boolean"},
