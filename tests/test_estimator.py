@@ -12,7 +12,15 @@ from cell.geometry import SE2, pose_error, rounded_rectangle
 from plugins.estimator import filtering
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
-from plugins.estimator.registration import GridNearest, icp_2d, multi_start_icp
+from plugins.estimator.registration import (
+    GridNearest,
+    Hypothesis,
+    icp_2d,
+    inlier_ratio,
+    margin_to_rival,
+    multi_start_icp,
+    same_placements,
+)
 from plugins.estimator.touch2insert import Touch2InsertEstimator
 from plugins.sensor.heightmap import part_height_map, pixel_grid_mm
 from plugins.sensor.noise import NoiseModel
@@ -52,6 +60,45 @@ def test_icp_recovers_a_known_transform(rng):
     hyps = multi_start_icp(pts, truth.apply(pts), 10.0, 50, 0.05)
     trans, rot = pose_error(hyps[0].transform, truth, 180)
     assert trans < 1e-3 and rot < 1e-2
+
+
+def _filled(shape, rng, n=3000):
+    import shapely
+
+    x0, y0, x1, y1 = shape.bounds
+    pts = rng.uniform([x0, y0], [x1, y1], (n, 2))
+    return pts[shapely.contains_xy(shape, pts[:, 0], pts[:, 1])]
+
+
+def test_a_symmetric_twin_is_the_same_placement_and_a_slide_is_not(rng):
+    peg = _filled(rounded_rectangle(6.0, 2.0, 0.5), rng)
+    tree = cKDTree(peg)
+    centre = peg.mean(axis=0)
+    moves = [SE2(0.0, 0.0, 180.0), SE2(0.5, 0.0, 0.0), SE2(0.0, 0.0, 90.0), SE2(0.02, 0, 0)]
+    placed = np.stack([m.apply(peg) for m in moves])
+    anchors = np.stack([m.apply(centre[None])[0] for m in moves])
+    same = same_placements(tree, placed, (centre, anchors), 0.1)
+    assert same.tolist() == [True, False, False, True]
+
+
+def test_margin_skips_symmetric_twins_and_finds_an_equally_good_other_placement(rng):
+    peg = _filled(rounded_rectangle(6.0, 2.0, 0.5), rng)
+    at_a, at_b = SE2(0.3, -2.0, 20.0), SE2(0.3, 2.5, 20.0)
+    twin_a = at_a @ SE2(*peg.mean(axis=0), 180.0) @ SE2(*-peg.mean(axis=0), 0.0)
+    across_a = at_a @ SE2(*peg.mean(axis=0), 90.0) @ SE2(*-peg.mean(axis=0), 0.0)
+    holes = np.vstack([at_a.apply(peg), at_b.apply(peg)])  # two identical openings
+
+    def hyps(*transforms):
+        return [
+            Hypothesis(t, inlier_ratio(t.apply(peg), holes, cKDTree(holes), 0.1), 0.0, 0.0)
+            for t in transforms
+        ]
+
+    # the twin covers the same place, so the rival is the placement across the opening
+    clear = margin_to_rival(hyps(at_a, twin_a, across_a), peg, holes, 0.1, 0.5)
+    assert clear > 0.2
+    # the other opening is as good a placement: no margin
+    assert margin_to_rival(hyps(at_a, twin_a, at_b), peg, holes, 0.1, 0.5) < 0.01
 
 
 def test_accelerated_icp_converges_in_fewer_iterations():

@@ -170,9 +170,11 @@ def multi_start_icp(
     max_iterations: int,
     inlier_mm: float,
     refine_iterations: int = 30,
+    refine_tol_mm: float = 1e-6,
     coarse_points: int = 300,
     prune_after: int = 6,
     keep_starts: int = 6,
+    score_stride: int = 4,
 ) -> list[Hypothesis]:
     """ICP from every initial rotation, all starts in one vectorised solve; best first.
 
@@ -180,9 +182,12 @@ def multi_start_icp(
     The starts iterate together on grid look-ups. After ``prune_after`` iterations only the
     ``keep_starts`` with the lowest mean residual iterate on (the others keep their pose and
     are scored as they stand; a rival among them is refined by :func:`margin_to_rival`).
-    The winner (by symmetric inlier ratio) is then refined with exact KD-tree correspondences
-    (grid look-ups are not enough there: point-to-point ICP creeps along a filled cloud, and
-    their cell-sized noise moves where it stops by a few hundredths of a mm).
+    The starts are ranked by their symmetric inlier ratio on every ``score_stride``-th point
+    of either cloud (a ratio needs no more; the winner's is recomputed on all of them). The
+    winner is then refined with exact KD-tree correspondences until its RMS changes by less
+    than ``refine_tol_mm`` (grid look-ups are not enough there: point-to-point ICP creeps
+    along a filled cloud, and their cell-sized noise moves where it stops by a few
+    hundredths of a mm).
     """
     if len(peg) < 3 or len(hole) < 3:
         return []
@@ -209,9 +214,9 @@ def multi_start_icp(
         active = active[still]
         if len(active) == 0:
             break
-    moved = peg[None] @ rot.transpose(0, 2, 1) + t[:, None, :]
+    moved = peg[None, ::score_stride] @ rot.transpose(0, 2, 1) + t[:, None, :]
     d_ph, _ = hole_nn.query(moved)
-    back = (hole[None] - t[:, None, :]) @ rot  # hole points in the peg frame
+    back = (hole[None, ::score_stride] - t[:, None, :]) @ rot  # hole points in the peg frame
     d_hp, _ = peg_nn.query(back)
     ratios = 0.5 * ((d_ph < inlier_mm).mean(axis=1) + (d_hp < inlier_mm).mean(axis=1))
     rms = np.sqrt((d_ph**2).mean(axis=1))
@@ -231,7 +236,9 @@ def multi_start_icp(
     out.sort(key=lambda h: (-h.inlier_ratio, h.rms_mm))
     best = out[0]
     tree = cKDTree(hole)
-    m, rms_best = icp_2d(peg, hole, tree, best.transform.as_matrix(), refine_iterations, 1e-7)
+    m, rms_best = icp_2d(
+        peg, hole, tree, best.transform.as_matrix(), refine_iterations, refine_tol_mm
+    )
     moved = peg @ m[:2, :2].T + m[:2, 2]
     tr = SE2.from_matrix(m)
     out[0] = Hypothesis(
@@ -243,17 +250,27 @@ def multi_start_icp(
     return out
 
 
-def same_placement(
-    placed_tree: cKDTree, placed: np.ndarray, anchors: tuple[np.ndarray, np.ndarray], tol_mm: float
-) -> bool:
-    """True when two placements of the peg cloud cover the same place: the mean distance
-    from one placed cloud (N, 2) to the other (a KD-tree) is within ``tol_mm``, and the
-    cloud's centroid lands within ``2 × tol_mm`` in both (a filled cloud slid along itself
-    overlaps mostly, so the mean alone would pass it)."""
-    if np.hypot(*(anchors[0] - anchors[1])) > 2.0 * tol_mm:
-        return False
-    d, _ = placed_tree.query(placed, distance_upper_bound=4.0 * tol_mm)
-    return bool(np.mean(np.minimum(d, 4.0 * tol_mm)) <= tol_mm)
+def same_placements(
+    placed_tree: cKDTree,
+    placed: np.ndarray,
+    anchors: tuple[np.ndarray, np.ndarray],
+    tol_mm: float,
+) -> np.ndarray:
+    """For B other placements of the peg cloud, whether each covers the same place as one
+    placement (a KD-tree of it): (B,) bool.
+
+    ``placed`` (B, N, 2) are the other placed clouds, ``anchors`` the cloud's centroid under
+    the one placement (2,) and under the others (B, 2). Same means the mean distance from an
+    other cloud to the one is within ``tol_mm`` and the centroids land within ``2 × tol_mm``
+    (a filled cloud slid along itself overlaps mostly, so the mean alone would pass it).
+    """
+    near = np.hypot(*(anchors[1] - anchors[0]).T) <= 2.0 * tol_mm
+    same = np.zeros(len(placed), bool)
+    if near.any():
+        cap = 4.0 * tol_mm
+        d, _ = placed_tree.query(placed[near], distance_upper_bound=cap)
+        same[near] = np.minimum(d, cap).mean(axis=1) <= tol_mm
+    return same
 
 
 def margin_to_rival(
@@ -266,7 +283,7 @@ def margin_to_rival(
 ) -> float:
     """Score margin between the best hypothesis and the best one that is not its twin.
 
-    Twins are judged by where they put the whole peg cloud (N, 2) (:func:`same_placement`),
+    Twins are judged by where they put the whole peg cloud (N, 2) (:func:`same_placements`),
     which is what symmetry means for any symmetry order: a 180° twin need not land the
     cloud's centroid on the same spot when the cloud is slightly asymmetric. A candidate
     rival is first refined with exact ICP (up to ``max_refined`` of them), as the best one
@@ -276,25 +293,30 @@ def margin_to_rival(
         return 0.0
     best = hypotheses[0]
     tree = cKDTree(hole)
-    centre = peg.mean(axis=0, keepdims=True)
+    centre = peg.mean(axis=0)
     placed_best = cKDTree(best.transform.apply(peg))
     probe = peg[:: max(1, len(peg) // 200)]  # a mean distance needs no more points
-    best_centre = best.transform.apply(centre)[0]
+    best_centre = best.transform.apply(centre[None])[0]
 
-    def twin(t: SE2) -> bool:
-        return same_placement(
-            placed_best, t.apply(probe), (best_centre, t.apply(centre)[0]), trans_tol_mm
+    def twins(mats: np.ndarray) -> np.ndarray:
+        """Which of the placements (B, 3, 3) are twins of the best one: (B,) bool."""
+        rot, shift = mats[:, :2, :2], mats[:, :2, 2]
+        placed = probe[None] @ rot.transpose(0, 2, 1) + shift[:, None, :]
+        return same_placements(
+            placed_best, placed, (best_centre, rot @ centre + shift), trans_tol_mm
         )
 
+    others = hypotheses[1:]
+    if not others:
+        return best.inlier_ratio
+    is_twin = twins(np.stack([h.transform.as_matrix() for h in others]))
     refined = 0
-    for h in hypotheses[1:]:
-        if twin(h.transform):
-            continue
+    for h in (h for h, twin in zip(others, is_twin, strict=True) if not twin):
         if refined >= max_refined:
             return max(0.0, best.inlier_ratio - h.inlier_ratio)
         refined += 1
-        m, _ = icp_2d(peg, hole, tree, h.transform.as_matrix(), 30, 1e-7)
-        if twin(SE2.from_matrix(m)):
+        m, _ = icp_2d(peg, hole, tree, h.transform.as_matrix(), 30, 1e-6)
+        if twins(m[None])[0]:
             continue
         moved = peg @ m[:2, :2].T + m[:2, 2]
         return max(0.0, best.inlier_ratio - inlier_ratio(moved, hole, tree, inlier_mm))
