@@ -240,52 +240,56 @@ def estimation_errors(
 def retouched_errors(
     ds: TouchDataset, estimator, progress: Callable[[], None] | None = None
 ) -> tuple[list[PoseError], int]:
-    """touch2insert as the cell runs it: where a hole touch's opening runs out of the view
-    (``opening_cut_by_view``), the hole is touched again with the sensor centred on the
-    estimated hole, and that second estimate counts.
+    """touch2insert as the cell runs it (:func:`cell.sequence.retouch_reason`): an estimate
+    that is doubtful (low confidence, ambiguous) or whose opening ran out of the view is
+    touched again, centred as :func:`cell.sequence.retouch_centre_mm` says, up to the
+    recipe's ``retouch_retries``; the last estimate counts. One still doubtful then is a
+    failure (the cell aborts); one still cut is inserted on.
 
-    The second touch is rendered by Taxim at the hole's pose in the moved sensor frame (and
-    cached like the grid); the peg touch is the same. Returns the per-pose errors (seconds:
-    both estimates) and the number of re-touched poses.
+    Each round's touches are rendered by Taxim at the hole's pose in the moved sensor frame
+    (cached like the grid; sensor noise seed + round); the peg touch stays the same. Returns
+    the per-pose errors (seconds: all of that pose's estimates) and how many poses were
+    re-touched.
     """
+    from cell.sequence import retouch_centre_mm, retouch_reason
+
+    process, symmetry = ds.recipe.process, ds.recipe.symmetry_deg
     bg = ds.background()
-    first: list[PoseError] = []
-    moved: dict[int, SE2] = {}  # pose index → the hole's pose in the re-centred sensor frame
-    for i, truth in enumerate(ds.poses):
-        peg, hole = ds.frames(i)
-        t0 = time.perf_counter()
-        try:
-            est = estimator.estimate(peg, hole, bg)
-        except (CellError, ValueError) as exc:
-            first.append(PoseError(math.nan, math.nan, time.perf_counter() - t0, str(exc)))
-        else:
-            et, er = pose_error(est.T_sp_sh, truth, ds.recipe.symmetry_deg)
-            first.append(PoseError(et, er, time.perf_counter() - t0, "", est.T_sp_sh))
-            centre = est.hole_centre_mm() if est.opening_cut_by_view else None
-            if centre is not None:
+    out: list[PoseError | None] = [None] * len(ds.poses)
+    spent = [0.0] * len(ds.poses)
+    pending = dict(enumerate(ds.poses))  # pose index → the hole's pose in this touch's frame
+    holes: TouchDataset = ds
+    retouched: set[int] = set()
+    for touch in range(process.retouch_retries + 1):
+        moved: dict[int, SE2] = {}
+        for j, (i, truth) in enumerate(pending.items()):
+            peg, _ = ds.frames(i)
+            _, hole = holes.frames(i if touch == 0 else j)
+            t0 = time.perf_counter()
+            try:
+                est = estimator.estimate(peg, hole, bg)
+            except (CellError, ValueError) as exc:
+                spent[i] += time.perf_counter() - t0
+                out[i] = PoseError(math.nan, math.nan, spent[i], str(exc))
+                continue
+            spent[i] += time.perf_counter() - t0
+            et, er = pose_error(est.T_sp_sh, truth, symmetry)
+            out[i] = PoseError(et, er, spent[i], "", est.T_sp_sh)
+            why, may_insert = retouch_reason(est, process)
+            centre = retouch_centre_mm(est, process) if why else None
+            if why and touch < process.retouch_retries and centre is not None:
                 moved[i] = SE2(float(centre[0]), float(centre[1]), 0.0).inverse() @ truth
-        if progress:
-            progress()
-    if not moved:
-        return first, 0
-    # another touch, so other sensor noise: the dataset seed + 1
-    second = touch_dataset(ds.recipe, list(moved.values()), ds.seed + 1)
-    second.noise_params = ds.noise_params
-    out = list(first)
-    for j, (i, truth) in enumerate(moved.items()):
-        peg, _ = ds.frames(i)
-        _, hole = second.frames(j)
-        t0 = time.perf_counter()
-        try:
-            est = estimator.estimate(peg, hole, bg)
-        except (CellError, ValueError) as exc:
-            spent = first[i].seconds + time.perf_counter() - t0
-            out[i] = PoseError(math.nan, math.nan, spent, f"re-touch: {exc}")
-        else:
-            et, er = pose_error(est.T_sp_sh, truth, ds.recipe.symmetry_deg)
-            spent = first[i].seconds + time.perf_counter() - t0
-            out[i] = PoseError(et, er, spent, "", est.T_sp_sh)
-    return out, len(moved)
+            elif why and not may_insert:
+                out[i] = PoseError(math.nan, math.nan, spent[i], f"{why} after {touch} re-touches")
+            if progress and touch == 0:
+                progress()
+        if not moved:
+            break
+        retouched.update(moved)
+        holes = touch_dataset(ds.recipe, list(moved.values()), ds.seed + touch + 1)
+        holes.noise_params = ds.noise_params
+        pending = moved
+    return [e for e in out if e is not None], len(retouched)
 
 
 def error_stats(errors: list[PoseError], round_part: bool) -> dict[str, Any]:

@@ -415,9 +415,11 @@ def bench_estimation(
         "Lightning modulo 180°), time s per estimate (both reconstructions + registration).",
         "A failed estimate counts as a 10 mm / 180° miss.",
         "gt-height: the rendered gel heights through the same filtering and registration.",
-        "touch2insert[…]+retouch: as the cell runs: where the hole's cross-section reaches the "
-        "edge of the view, a second hole touch centred on the estimate (rendered, sensor noise "
-        "seed + 1) gives the estimate; re-touched counts those poses, time is both estimates.",
+        "touch2insert[…]+retouch: as the cell runs: a doubtful estimate, or one whose hole "
+        "cross-section reaches the edge of the view, is touched again (rendered; centred on the "
+        "estimated hole, or on what was seen of it when in doubt; sensor noise seed + round), up "
+        "to the recipe's retouch_retries; still doubtful then counts as failed (the cell aborts). "
+        "re-touched counts the poses touched again; time is all of a pose's estimates.",
         "feature-match stands in for EDTER + OmniGlue (OpenCV Canny + ORB + RANSAC).",
     ]
     if out_dir is not None:
@@ -602,7 +604,9 @@ def audit(
         out.print(
             f"estimate: x {p['x_mm']:.3f} mm, y {p['y_mm']:.3f} mm, θ {p['theta_deg']:.2f}°, "
             f"confidence {e['confidence']:.2f}, margin {e['margin']:.2f}, "
-            f"ambiguous {e['ambiguous']}, {e['method']}",
+            f"ambiguous {e['ambiguous']}, "
+            + ("opening cut by the view, " if e.get("opening_cut_by_view") else "")
+            + e["method"],
             highlight=False,
         )
     if result.wrench_samples:

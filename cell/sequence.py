@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from transitions import Machine
 
 from cell.contracts import Estimate, InsertionResult, RunLogger, TactileFrame
@@ -63,6 +64,18 @@ def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
     if est.opening_cut_by_view:
         return "hole opening cut by the edge of the view", True
     return "", True
+
+
+def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
+    """Where the next touch centres the sensor, in the last hole-touch sensor frame (2,), mm:
+    on the estimated hole when ``est`` may be inserted on (its opening ran out of the view,
+    and the estimate places the whole opening), else on the centroid of what that touch saw
+    of the hole (a hole cut by the view comes fully into it). None if it saw nothing."""
+    _, trusted = retouch_reason(est, process)
+    centre = est.hole_centre_mm() if trusted else None
+    if centre is None and len(est.hole_points_mm):
+        centre = est.hole_points_mm.mean(axis=0)
+    return centre
 
 
 def mermaid_diagram() -> str:
@@ -184,19 +197,14 @@ class Cycle:
         self._log_pose()
 
     def _retouch_pose(self) -> SE2:
-        """Where the sensor presses on a re-touch: centred on the estimated hole when the last
-        touch was confident but the opening ran to the edge of the view; else centred on what
-        that touch saw of the hole (a hole cut by the view comes fully into it), else offset by
-        ``retouch_offset_mm`` in a square pattern around the nominal pose."""
+        """Where the sensor presses on a re-touch: centred as :func:`retouch_centre_mm` says,
+        else (nothing of the hole seen) offset by ``retouch_offset_mm`` in a square pattern
+        around the nominal pose."""
         proc, n = self.recipe.process, self.record.retouches
         est = self.record.estimate
-        if est is not None:
-            _, trusted = retouch_reason(est, proc)  # a confident estimate places the whole hole
-            centre = est.hole_centre_mm() if trusted else None
-            if centre is None and len(est.hole_points_mm):
-                centre = est.hole_points_mm.mean(axis=0)
-            if centre is not None:
-                return self._T_w_sh @ SE2(float(centre[0]), float(centre[1]), 0.0)
+        centre = None if est is None else retouch_centre_mm(est, proc)
+        if centre is not None:
+            return self._T_w_sh @ SE2(float(centre[0]), float(centre[1]), 0.0)
         ang = math.radians(90.0 * (n - 1))
         step = proc.retouch_offset_mm
         return self.frames.T_w_hole_nominal.to_se2() @ SE2(
