@@ -260,7 +260,7 @@ def same_placements(
     placement (a KD-tree of it): (B,) bool.
 
     ``placed`` (B, N, 2) are the other placed clouds, ``anchors`` the cloud's centroid under
-    the one placement (2,) and under the others (B, 2). Same means the mean distance from an
+    the one placement (2,) and under the others (B, 2). Same means the mean distance from the
     other cloud to the one is within ``tol_mm`` and the centroids land within ``2 × tol_mm``
     (a filled cloud slid along itself overlaps mostly, so the mean alone would pass it).
     """
