@@ -352,6 +352,17 @@ def paper_cells(method: str, connector: str) -> dict[str, str]:
     }
 
 
+def estimation_row(
+    method: str, recipe, errors: list[PoseError], extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """One Table I row: the error statistics, and ``extra`` cells or else the paper's cells
+    (the paper's numbers stand beside single-touch methods only)."""
+    row: dict[str, Any] = {"method": method, "connector": recipe.name}
+    row.update(error_stats(errors, recipe.symmetry_deg == 360))
+    row.update(extra if extra is not None else paper_cells(method, recipe.name))
+    return row
+
+
 def estimation_figures(
     folder: Path,
     datasets: list[TouchDataset],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import signal
 import sys
@@ -369,11 +370,10 @@ def bench_estimation(
     from cell.benchmarks import (
         ESTIMATION_COLUMNS,
         Table,
-        error_stats,
         estimation_errors,
         estimation_figures,
         estimation_methods,
-        paper_cells,
+        estimation_row,
         retouched_errors,
         t2i_estimator,
     )
@@ -392,24 +392,16 @@ def bench_estimation(
         with _bench_progress(ds.recipe.name) as progress:
             total = (len(chosen) + len(retouch)) * len(ds.poses)
             task = progress.add_task("estimate", total=total)
+            advance = functools.partial(progress.advance, task)
             for name, fn in chosen.items():
-                errs = estimation_errors(
-                    ds, fn, ds.recipe.symmetry_deg, lambda task=task: progress.advance(task)
-                )
+                errs = estimation_errors(ds, fn, ds.recipe.symmetry_deg, advance)
                 results[(name, ds.recipe.name)] = errs
-                row = {"method": name, "connector": ds.recipe.name}
-                row.update(error_stats(errs, ds.recipe.symmetry_deg == 360))
-                row.update(paper_cells(name, ds.recipe.name))
-                table.rows.append(row)
+                table.rows.append(estimation_row(name, ds.recipe, errs))
             for m in retouch:
-                errs, n = retouched_errors(
-                    ds, t2i_estimator(ds.recipe, m), lambda task=task: progress.advance(task)
-                )
+                errs, n = retouched_errors(ds, t2i_estimator(ds.recipe, m), advance)
                 name = f"touch2insert[{m}]+retouch"
                 results[(name, ds.recipe.name)] = errs
-                row = {"method": name, "connector": ds.recipe.name, "re-touched": n}
-                row.update(error_stats(errs, ds.recipe.symmetry_deg == 360))
-                table.rows.append(row)
+                table.rows.append(estimation_row(name, ds.recipe, errs, {"re-touched": n}))
     table.notes += [
         "trans mm, rot degrees (symmetry as the paper: round parts ignore rotation, USB-C and "
         "Lightning modulo 180°), time s per estimate (both reconstructions + registration).",

@@ -167,12 +167,17 @@ def dbscan_labels(points: np.ndarray, eps_mm: float, min_samples: int) -> np.nda
     return labels
 
 
+#: How close (mm) to the edge of the view a cloud may come before it counts as running on
+#: outside it: a little more than one 0.12 mm subsampling cell.
+BORDER_MM = 0.15
+
+
 def remove_background(
     points: np.ndarray,
     eps_mm: float,
     min_samples: int,
     view_mm: tuple[float, float, float, float] | None = None,
-    border_mm: float = 0.15,
+    border_mm: float = BORDER_MM,
     min_fraction: float = 0.1,
     min_points: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -216,7 +221,7 @@ def remove_background(
 
 
 def reaches_view_border(
-    points: np.ndarray, view_mm: tuple[float, float, float, float], border_mm: float = 0.15
+    points: np.ndarray, view_mm: tuple[float, float, float, float], border_mm: float = BORDER_MM
 ) -> bool:
     """True when a cloud (N, 2), mm, comes within ``border_mm`` of the edge of the view
     ``(xmin, xmax, ymin, ymax)``: what it belongs to may go on outside the view."""
