@@ -7,9 +7,10 @@ import pytest
 
 from cell.benchdata import paper_grid, touch_dataset
 from cell.benchmarks import gradient_mae
+from cell.errors import EstimationError
 from cell.geometry import SE2
 from plugins.estimator import baselines, primitives
-from plugins.estimator.gradient_models import LUTGradientModel, load_model
+from plugins.estimator.gradient_models import WEIGHTS_DIR, LUTGradientModel, load_model
 
 
 def test_paper_grid_is_the_512_poses_of_table_one():
@@ -103,6 +104,39 @@ def test_folded_cnn_computes_the_same_gradients_as_the_trained_net():
         out = FoldedGradientNet(net)(x)
     assert out.shape == ref.shape == (1, 2, 48, 64)
     assert float((out - ref).abs().max()) < 1e-4 * float(ref.abs().max())
+
+
+def test_bfloat16_cnn_stays_within_a_few_thousandths_of_the_float32_gradients():
+    import torch
+
+    from plugins.estimator.cnn import CNNGradientModel, cnn_input
+    from plugins.estimator.cnn_inference import FoldedGradientNet
+
+    model = CNNGradientModel.load(WEIGHTS_DIR / "cnn.npz")  # the shipped weights
+    rng = np.random.default_rng(5)
+    bg = rng.integers(90, 110, (48, 64, 3), dtype=np.uint8)
+    img = np.clip(bg + rng.normal(0, 25, bg.shape), 0, 255).astype(np.uint8)
+    x = cnn_input(img, bg)
+    with torch.inference_mode():
+        full = FoldedGradientNet(model.net)(x)
+        half = FoldedGradientNet(model.net, torch.bfloat16)(x)
+    assert half.dtype == torch.float32 and half.shape == full.shape
+    # bfloat16 keeps 8 significant bits: close, but not equal
+    assert 0.0 < float((half - full).abs().mean()) < 0.01
+    model.precision = "float16"
+    with pytest.raises(EstimationError, match="precision must be one of"):
+        model.predict(img, bg)
+
+
+def test_native_bfloat16_is_read_from_the_cpu_flags(tmp_path):
+    from plugins.estimator.cnn_inference import fused_kernels, native_bfloat16
+
+    amx, plain = tmp_path / "amx", tmp_path / "plain"
+    amx.write_text("processor : 0\nflags : fpu avx2 avx512f amx_bf16 amx_tile\n")
+    plain.write_text("processor : 0\nflags : fpu avx2 avx512f\n")
+    assert native_bfloat16(amx) == fused_kernels()
+    assert not native_bfloat16(plain)
+    assert not native_bfloat16(tmp_path / "missing")
 
 
 def l_shape(T: SE2, sign: float) -> np.ndarray:

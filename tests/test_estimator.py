@@ -13,6 +13,7 @@ from plugins.estimator import filtering
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
 from plugins.estimator.registration import (
+    CloudGrids,
     GridNearest,
     Hypothesis,
     icp_2d,
@@ -95,10 +96,10 @@ def test_margin_skips_symmetric_twins_and_finds_an_equally_good_other_placement(
         ]
 
     # the twin covers the same place, so the rival is the placement across the opening
-    clear = margin_to_rival(hyps(at_a, twin_a, across_a), peg, holes, 0.1, 0.5)
+    clear = margin_to_rival(hyps(at_a, twin_a, across_a), CloudGrids(peg, holes), 0.1, 0.5)
     assert clear > 0.2
     # the other opening is as good a placement: no margin
-    assert margin_to_rival(hyps(at_a, twin_a, at_b), peg, holes, 0.1, 0.5) < 0.01
+    assert margin_to_rival(hyps(at_a, twin_a, at_b), CloudGrids(peg, holes), 0.1, 0.5) < 0.01
 
 
 def test_accelerated_icp_converges_in_fewer_iterations():
@@ -246,6 +247,24 @@ def test_an_opening_run_out_of_the_view_is_flagged_and_a_centred_one_is_not(reci
     assert np.hypot(centre[0] - 0.5, centre[1] + 3.5) < 0.6  # the whole opening's centre
     peg, hole, bg = _frames(recipe, SE2(), SE2(0.5, -1.0, 90.0), 7)
     assert not estimator.estimate(peg, hole, bg).opening_cut_by_view
+
+
+def test_precision_param_picks_the_cnn_arithmetic_and_rejects_what_cannot_run(recipes):
+    from plugins.estimator.cnn_inference import native_bfloat16
+
+    recipe = recipes["usb_c"]
+    auto = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    assert auto.health()["precision"] == ("bfloat16" if native_bfloat16() else "float32")
+    pinned = Touch2InsertEstimator({"precision": "float32"}, PluginContext(recipe, 0))
+    assert pinned.reconstructor.model.precision == "float32"
+    mlp = Touch2InsertEstimator({"gradient_model": "mlp"}, PluginContext(recipe, 0))
+    assert mlp.precision == "float32"
+    with pytest.raises(EstimationError, match="bfloat16 is for"):
+        Touch2InsertEstimator(
+            {"gradient_model": "mlp", "precision": "bfloat16"}, PluginContext(recipe, 0)
+        )
+    with pytest.raises(EstimationError, match="precision must be one of"):
+        Touch2InsertEstimator({"precision": "half"}, PluginContext(recipe, 0))
 
 
 def test_parallel_reconstruction_gives_the_sequential_estimate(recipes):

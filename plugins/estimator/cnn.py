@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from cell.errors import EstimationError
-from plugins.estimator.cnn_inference import FoldedGradientNet
+from plugins.estimator.cnn_inference import PRECISIONS, FoldedGradientNet
 from plugins.estimator.gradient_models import (
     GradientModel,
     load_module,
@@ -104,13 +104,20 @@ class CNNGradientModel(GradientModel):
 
     def __init__(self, net: GradientNet | None = None):
         self.net = (net or GradientNet()).eval()
-        self._inference: FoldedGradientNet | None = None
+        self._inference: dict[str, FoldedGradientNet] = {}
 
     def inference_net(self) -> FoldedGradientNet:
-        """The network's inference form (:mod:`plugins.estimator.cnn_inference`), built once."""
-        if self._inference is None:
-            self._inference = FoldedGradientNet(self.net)
-        return self._inference
+        """The network's inference form (:mod:`plugins.estimator.cnn_inference`) in
+        :attr:`precision`, built once per precision."""
+        if self.precision not in PRECISIONS:
+            raise EstimationError(
+                f"CNN precision must be one of {sorted(PRECISIONS)}, got {self.precision!r}"
+            )
+        if self.precision not in self._inference:
+            self._inference[self.precision] = FoldedGradientNet(
+                self.net, PRECISIONS[self.precision]
+            )
+        return self._inference[self.precision]
 
     def predict(self, image, background):
         self.check_pair(image, background)

@@ -1,21 +1,56 @@
 """The inference form of :class:`~plugins.estimator.cnn.GradientNet`: the same function,
-about twice as fast on a 2-core CPU.
+several times faster on a 2-core CPU.
 
 - Batch norms are folded into the convolutions' weights and biases.
 - Tensors stay channels-last (NHWC), which oneDNN convolves fastest.
-- 1×1 convolutions run as matrix products over the channel axis. PyTorch's channels-last
-  1×1 path falls back to a slow im2col kernel.
+- Each convolution runs as one oneDNN primitive with its ReLU, and a bottleneck's expanding
+  convolution with the shortcut's addition too (``torch.ops.mkldnn._convolution_pointwise``,
+  the fused kernels PyTorch's own compiler emits for CPUs). Unfused, the ReLUs and additions
+  cost as much as the convolutions: they are memory-bound passes over the feature maps.
 - The head's concatenations are split. A 1×1 convolution of ``[up(b), a]`` equals
   ``up(W_b b) + W_a a``: bilinear upsampling is linear per channel, and its weights sum to
   one, so the bias passes through. The wide tensor is never built, and the upsampling runs
   on the narrow one.
+- ``dtype=torch.bfloat16`` stores weights and feature maps in bfloat16 (oneDNN accumulates in
+  float32); the input and the output stay float32. On CPUs with native bfloat16 arithmetic
+  (AVX512-BF16, AMX) it is about 2× faster again; the gradients move by about 0.003 px/px
+  on average, a few percent of the model's own error (see :func:`native_bfloat16`).
+
+Without oneDNN's fused kernels (a torch build without them), the same layers run as plain
+convolution, addition and ReLU: slower, same result.
 """
 
 from __future__ import annotations
 
+import functools
+from pathlib import Path
+
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+PRECISIONS = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+@functools.cache
+def fused_kernels() -> bool:
+    """Whether this torch has oneDNN's fused convolution kernels."""
+    return torch.backends.mkldnn.is_available() and hasattr(
+        torch.ops.mkldnn, "_convolution_pointwise"
+    )
+
+
+@functools.cache
+def native_bfloat16(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
+    """Whether the CPU computes in bfloat16 natively (the ``avx512_bf16`` or ``amx_bf16``
+    flag); elsewhere oneDNN emulates it, slower than float32. False when it cannot tell."""
+    try:
+        flags = next(
+            (line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")), ""
+        ).split()
+    except OSError:
+        return False
+    return fused_kernels() and ("avx512_bf16" in flags or "amx_bf16" in flags)
 
 
 def fold_batch_norm(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -28,92 +63,101 @@ def fold_batch_norm(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, 
     return weight.detach().contiguous(), bias.detach().contiguous()
 
 
-def _pointwise(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
-    """1×1 convolution of a channels-last (N, C, H, W) tensor; weight (Cout, Cin)."""
-    return F.linear(x.permute(0, 2, 3, 1), weight, bias).permute(0, 3, 1, 2)
-
-
 class _Conv:
-    """A folded conv → BN (→ ReLU) block, from the training net's ``nn.Sequential``."""
+    """A convolution (folded from conv → BN), optionally followed by ``+ residual`` and/or
+    ReLU, as one fused kernel."""
 
-    def __init__(self, block: nn.Sequential):
-        conv, bn = block[0], block[1]
-        self.weight, self.bias = fold_batch_norm(conv, bn)
-        self.relu = len(block) > 2
-        self.stride, self.padding = conv.stride, conv.padding
-        self.pointwise = conv.kernel_size == (1, 1) and conv.stride == (1, 1)
-        if self.pointwise:
-            self.weight = self.weight[:, :, 0, 0].contiguous()
-        else:
-            self.weight = self.weight.contiguous(memory_format=torch.channels_last)
+    def __init__(
+        self,
+        weight: torch.Tensor,
+        bias: torch.Tensor | None,
+        relu: bool,
+        stride: tuple[int, int] = (1, 1),
+        padding: tuple[int, int] = (0, 0),
+        dtype: torch.dtype = torch.float32,
+    ):
+        self.weight = weight.to(dtype).contiguous(memory_format=torch.channels_last)
+        self.bias = None if bias is None else bias.to(dtype).contiguous()
+        self.relu = relu
+        self.stride, self.padding = list(stride), list(padding)
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        if self.pointwise:
-            y = _pointwise(x, self.weight, self.bias)
-        else:
+    @classmethod
+    def folded(cls, block: nn.Sequential, dtype: torch.dtype) -> _Conv:
+        """From a training ``nn.Sequential(conv, bn[, relu])``."""
+        conv = block[0]
+        weight, bias = fold_batch_norm(conv, block[1])
+        return cls(weight, bias, len(block) > 2, conv.stride, conv.padding, dtype)
+
+    def __call__(self, x: torch.Tensor, residual: torch.Tensor | None = None) -> torch.Tensor:
+        """``conv(x) [+ residual] [→ ReLU]``; ``x`` (N, C, H, W) channels-last."""
+        if not fused_kernels():
             y = F.conv2d(x, self.weight, self.bias, self.stride, self.padding)
-        return torch.relu_(y) if self.relu else y
+            if residual is not None:
+                y = y.add_(residual)
+            return torch.relu_(y) if self.relu else y
+        mkldnn = torch.ops.mkldnn
+        common = (self.padding, self.stride, [1, 1], 1)
+        if residual is None:
+            unary = "relu" if self.relu else "none"
+            return mkldnn._convolution_pointwise(x, self.weight, self.bias, *common, unary, [], "")
+        return mkldnn._convolution_pointwise.binary(
+            x, residual, self.weight, self.bias, *common, "add", None,
+            "relu" if self.relu else None, [], "",
+        )  # fmt: skip
 
 
 class _Bottleneck:
     """A folded bottleneck: relu(x + expand(conv3(reduce(x))))."""
 
-    def __init__(self, block: nn.Module):
+    def __init__(self, block: nn.Module, dtype: torch.dtype):
         body = block.body
-        self.layers = [_Conv(body[0:3]), _Conv(body[3:6]), _Conv(body[6:8])]
+        self.reduce = _Conv.folded(body[0:3], dtype)
+        self.conv3 = _Conv.folded(body[3:6], dtype)
+        expand = _Conv.folded(body[6:8], dtype)
+        expand.relu = True  # the block's ReLU, after the shortcut's addition
+        self.expand = expand
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        y = x
-        for layer in self.layers:
-            y = layer(y)
-        return torch.relu_(y.add_(x))
+        return self.expand(self.conv3(self.reduce(x)), residual=x)
 
 
 class _SplitJoin:
     """``relu(conv1x1([up(deep), skip]))`` without building the concatenation."""
 
-    def __init__(self, block: nn.Sequential, deep_channels: int):
+    def __init__(self, block: nn.Sequential, deep_channels: int, dtype: torch.dtype):
         w, b = fold_batch_norm(block[0], block[1])
-        w = w[:, :, 0, 0]
-        self.deep = w[:, :deep_channels].contiguous()
-        self.skip = w[:, deep_channels:].contiguous()
-        self.bias = b
+        self.deep = _Conv(w[:, :deep_channels], None, False, dtype=dtype)
+        self.skip = _Conv(w[:, deep_channels:], b, True, dtype=dtype)
 
     def __call__(self, deep: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
-        up = F.interpolate(
-            _pointwise(deep, self.deep, None),
-            scale_factor=2,
-            mode="bilinear",
-            align_corners=False,
-        )
-        return torch.relu_(up.add_(_pointwise(skip, self.skip, self.bias)))
+        up = F.interpolate(self.deep(deep), scale_factor=2, mode="bilinear", align_corners=False)
+        return self.skip(skip, residual=up)
 
 
 class FoldedGradientNet:
-    """Callable (N, 8, H, W) channels-last → (N, 2, H, W), equal to the net it was built from
-    (to float rounding). Built from a trained net in eval mode; holds no gradients."""
+    """Callable (N, 8, H, W) float32 channels-last → (N, 2, H, W) float32, equal to the net
+    it was built from (to float rounding, or to bfloat16's with ``dtype=torch.bfloat16``).
+    Built from a trained net in eval mode; holds no gradients."""
 
-    def __init__(self, net: nn.Module):
+    def __init__(self, net: nn.Module, dtype: torch.dtype = torch.float32):
         net = net.eval()
+        self.dtype = dtype
         with torch.no_grad():
-            self.stem = _Conv(net.stem)
-            self.stage1 = [_Conv(net.stage1[0])] + [_Bottleneck(b) for b in net.stage1[1:]]
-            self.stage3 = [_Conv(net.stage3[0])] + [_Bottleneck(b) for b in net.stage3[1:]]
+            self.stem = _Conv.folded(net.stem, dtype)
+            self.stage1 = [_Conv.folded(net.stage1[0], dtype)]
+            self.stage1 += [_Bottleneck(b, dtype) for b in net.stage1[1:]]
+            self.stage3 = [_Conv.folded(net.stage3[0], dtype)]
+            self.stage3 += [_Bottleneck(b, dtype) for b in net.stage3[1:]]
             c3 = net.stage3[0][0].out_channels
             half = net.head_half[0][0].out_channels
-            self.join_half, self.conv_half = (
-                _SplitJoin(net.head_half[0], c3),
-                _Conv(net.head_half[1]),
-            )
-            self.join_full, self.conv_full = (
-                _SplitJoin(net.head_full[0], half),
-                _Conv(net.head_full[1]),
-            )
-            self.out_w = net.out.weight[:, :, 0, 0].detach().contiguous()
-            self.out_b = net.out.bias.detach().contiguous()
+            self.join_half = _SplitJoin(net.head_half[0], c3, dtype)
+            self.conv_half = _Conv.folded(net.head_half[1], dtype)
+            self.join_full = _SplitJoin(net.head_full[0], half, dtype)
+            self.conv_full = _Conv.folded(net.head_full[1], dtype)
+            self.out = _Conv(net.out.weight.detach(), net.out.bias.detach(), False, dtype=dtype)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        s = self.stem(x)
+        s = self.stem(x.to(self.dtype))
         a = s
         for layer in self.stage1:
             a = layer(a)
@@ -122,4 +166,4 @@ class FoldedGradientNet:
             b = layer(b)
         h = self.conv_half(self.join_half(b, a))
         h = self.conv_full(self.join_full(h, s))
-        return _pointwise(h, self.out_w, self.out_b)
+        return self.out(h).float()

@@ -9,6 +9,7 @@ correspondences. Composing the start with the ICP update gives θ̂ = θ* + α* 
 
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import cv2
@@ -151,16 +152,48 @@ class GridNearest:
         return np.linalg.norm(pts - self.points[idx], axis=-1), idx
 
 
+class CloudGrids:
+    """The grid look-ups (:class:`GridNearest`) of a peg cloud (N, 2) and a hole cloud
+    (M, 2), mm, each in its own sensor frame; with a thread ``pool``, the hole's is built
+    on it while this thread builds the peg's (OpenCV's transform releases the GIL)."""
+
+    def __init__(
+        self, peg_points: np.ndarray, hole_points: np.ndarray, pool: Executor | None = None
+    ):
+        self.peg_points, self.hole_points = peg_points, hole_points
+        hole_job = pool.submit(GridNearest, hole_points) if pool is not None else None
+        self.peg = GridNearest(peg_points)
+        self.hole = hole_job.result() if hole_job is not None else GridNearest(hole_points)
+
+
+def grid_inlier_ratios(
+    rot: np.ndarray, shift: np.ndarray, grids: CloudGrids, inlier_mm: float, stride: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric inlier ratios (B,) and peg → hole RMS distances (B,), mm, of B placements
+    of the peg cloud (rotations (B, 2, 2), shifts (B, 2) in mm), on grid look-ups and every
+    ``stride``-th point of either cloud. See :func:`inlier_ratio`."""
+    peg, hole = grids.peg_points[::stride], grids.hole_points[::stride]
+    d_ph, _ = grids.hole.query(peg[None] @ rot.transpose(0, 2, 1) + shift[:, None, :])
+    d_hp, _ = grids.peg.query((hole[None] - shift[:, None, :]) @ rot)  # hole in the peg frame
+    ratios = 0.5 * ((d_ph < inlier_mm).mean(axis=1) + (d_hp < inlier_mm).mean(axis=1))
+    return ratios, np.sqrt((d_ph**2).mean(axis=1))
+
+
 def _batched_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares rotations (B, 2, 2) and translations (B, 2) mapping src onto dst (B, N, 2)."""
     n = src.shape[1]
     cs, cd = src.mean(axis=1), dst.mean(axis=1)
     cross = src.transpose(0, 2, 1) @ dst - n * cs[:, :, None] * cd[:, None, :]  # (B, 2, 2)
     ang = np.arctan2(cross[:, 0, 1] - cross[:, 1, 0], cross[:, 0, 0] + cross[:, 1, 1])
-    c, s = np.cos(ang), np.sin(ang)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    rot = _rotations(ang)
     t = cd - (rot @ cs[:, :, None])[:, :, 0]
     return rot, t
+
+
+def _rotations(angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (B, 2, 2) for angles (B,) in rad."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
 
 
 def multi_start_icp(
@@ -175,6 +208,7 @@ def multi_start_icp(
     prune_after: int = 6,
     keep_starts: int = 6,
     score_stride: int = 4,
+    grids: CloudGrids | None = None,
 ) -> list[Hypothesis]:
     """ICP from every initial rotation, all starts in one vectorised solve; best first.
 
@@ -187,16 +221,16 @@ def multi_start_icp(
     winner is then refined with exact KD-tree correspondences until its RMS changes by less
     than ``refine_tol_mm`` (grid look-ups are not enough there: point-to-point ICP creeps
     along a filled cloud, and their cell-sized noise moves where it stops by a few
-    hundredths of a mm).
+    hundredths of a mm). ``grids`` are the clouds' look-ups, if already built.
     """
     if len(peg) < 3 or len(hole) < 3:
         return []
-    hole_nn, peg_nn = GridNearest(hole), GridNearest(peg)
+    grids = grids or CloudGrids(peg, hole)
+    hole_nn = grids.hole
     cp, ch = peg.mean(axis=0), hole.mean(axis=0)
     coarse = peg[:: max(1, len(peg) // coarse_points)]  # the starts iterate on a subset
     alphas = np.radians(np.arange(0.0, 360.0, init_step_deg))
-    c, s = np.cos(alphas), np.sin(alphas)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2)
+    rot = _rotations(alphas)  # (B, 2, 2)
     t = ch - rot @ cp
     active = np.arange(len(alphas))
     for it in range(max_iterations):
@@ -214,12 +248,7 @@ def multi_start_icp(
         active = active[still]
         if len(active) == 0:
             break
-    moved = peg[None, ::score_stride] @ rot.transpose(0, 2, 1) + t[:, None, :]
-    d_ph, _ = hole_nn.query(moved)
-    back = (hole[None, ::score_stride] - t[:, None, :]) @ rot  # hole points in the peg frame
-    d_hp, _ = peg_nn.query(back)
-    ratios = 0.5 * ((d_ph < inlier_mm).mean(axis=1) + (d_hp < inlier_mm).mean(axis=1))
-    rms = np.sqrt((d_ph**2).mean(axis=1))
+    ratios, rms = grid_inlier_ratios(rot, t, grids, inlier_mm, score_stride)
     out = []
     for b in range(len(alphas)):
         m = np.eye(3)
@@ -275,8 +304,7 @@ def same_placements(
 
 def margin_to_rival(
     hypotheses: list[Hypothesis],
-    peg: np.ndarray,
-    hole: np.ndarray,
+    grids: CloudGrids,
     inlier_mm: float,
     trans_tol_mm: float,
     max_refined: int = 3,
@@ -286,13 +314,15 @@ def margin_to_rival(
     Twins are judged by where they put the whole peg cloud (N, 2) (:func:`same_placements`),
     which is what symmetry means for any symmetry order: a 180° twin need not land the
     cloud's centroid on the same spot when the cloud is slightly asymmetric. A candidate
-    rival is first refined with exact ICP (up to ``max_refined`` of them), as the best one
-    was, so like is compared with like.
+    rival is first refined by ICP to convergence (up to ``max_refined`` of them), as the best
+    one was, and both are scored on all points, so like is compared with like. Both are
+    scored and the rival refined on the grid look-ups: a ratio needs no finer
+    correspondences than a 0.02 mm cell, and they are ten times cheaper than a KD-tree.
     """
     if not hypotheses:
         return 0.0
     best = hypotheses[0]
-    tree = cKDTree(hole)
+    peg, hole = grids.peg_points, grids.hole_points
     centre = peg.mean(axis=0)
     placed_best = cKDTree(best.transform.apply(peg))
     probe = peg[:: max(1, len(peg) // 200)]  # a mean distance needs no more points
@@ -306,20 +336,24 @@ def margin_to_rival(
             placed_best, placed, (best_centre, rot @ centre + shift), trans_tol_mm
         )
 
+    def ratio(m: np.ndarray) -> float:
+        return float(grid_inlier_ratios(m[None, :2, :2], m[None, :2, 2], grids, inlier_mm)[0][0])
+
     others = hypotheses[1:]
     if not others:
         return best.inlier_ratio
     is_twin = twins(np.stack([h.transform.as_matrix() for h in others]))
+    best_ratio = None
     refined = 0
     for h in (h for h, twin in zip(others, is_twin, strict=True) if not twin):
         if refined >= max_refined:
             return max(0.0, best.inlier_ratio - h.inlier_ratio)
         refined += 1
-        m, _ = icp_2d(peg, hole, tree, h.transform.as_matrix(), 30, 1e-6)
+        m, _ = icp_2d(peg, hole, grids.hole, h.transform.as_matrix(), 30, 1e-5)
         if twins(m[None])[0]:
             continue
-        moved = peg @ m[:2, :2].T + m[:2, 2]
-        return max(0.0, best.inlier_ratio - inlier_ratio(moved, hole, tree, inlier_mm))
+        best_ratio = ratio(best.transform.as_matrix()) if best_ratio is None else best_ratio
+        return max(0.0, best_ratio - ratio(m))
     return best.inlier_ratio
 
 

@@ -16,7 +16,9 @@ that is not a symmetric twin, and ``ambiguous`` flags a margin below ``ambiguity
 estimate's largest errors are there: the cut end pulls the peg cloud along its length).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
-cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel).
+cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
+``precision`` (the CNN's arithmetic: ``auto`` (default) is ``bfloat16`` on a CPU with native
+bfloat16 arithmetic and ``float32`` elsewhere; pin it to get the same numbers on every PC).
 """
 
 from __future__ import annotations
@@ -31,9 +33,15 @@ import numpy as np
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame, check_params
 from cell.errors import EstimationError
 from plugins.estimator import filtering
-from plugins.estimator.gradient_models import load_model
+from plugins.estimator.cnn_inference import native_bfloat16
+from plugins.estimator.gradient_models import BFLOAT16_MODELS, load_model
 from plugins.estimator.reconstruction import Reconstructor
-from plugins.estimator.registration import canonical_round, margin_to_rival, multi_start_icp
+from plugins.estimator.registration import (
+    CloudGrids,
+    canonical_round,
+    margin_to_rival,
+    multi_start_icp,
+)
 
 PARAMS = {
     "gradient_model",
@@ -46,8 +54,10 @@ PARAMS = {
     "plateau_fraction",
     "plateau_radius_mm",
     "height_floor_mm",
+    "precision",
 }
 THRESHOLDS = ("plateau", "fixed")
+PRECISIONS = ("auto", "float32", "bfloat16")
 
 
 class Touch2InsertEstimator(Estimator):
@@ -67,6 +77,8 @@ class Touch2InsertEstimator(Estimator):
         if self.threads < 1:
             raise EstimationError(f"touch2insert: threads must be ≥ 1, got {self.threads}")
         self.reconstructor.model.threads = max(1, self.threads // 2)
+        self.precision = self._precision(str(params.get("precision", "auto")))
+        self.reconstructor.model.precision = self.precision
         self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
         self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
         self.subsample_mm = float(params.get("subsample_mm", 0.12))
@@ -90,8 +102,24 @@ class Touch2InsertEstimator(Estimator):
         peg_area_mm2 = float(self.recipe.peg.outline_polygon().area)
         self.min_opening_points = int(0.1 * peg_area_mm2 / self.subsample_mm**2)
 
+    def _precision(self, asked: str) -> str:
+        """The gradient model's arithmetic for the ``precision`` param."""
+        if asked not in PRECISIONS:
+            raise EstimationError(
+                f"touch2insert: precision must be one of {PRECISIONS}, got {asked!r}"
+            )
+        can_bf16 = self.model_name in BFLOAT16_MODELS
+        if asked == "auto":
+            return "bfloat16" if can_bf16 and native_bfloat16() else "float32"
+        if asked == "bfloat16" and not can_bf16:
+            raise EstimationError(
+                f"touch2insert: precision bfloat16 is for {sorted(BFLOAT16_MODELS)}, "
+                f"not {self.model_name!r}"
+            )
+        return asked
+
     def health(self) -> dict[str, Any]:
-        return {"ok": True, "gradient_model": self.model_name}
+        return {"ok": True, "gradient_model": self.model_name, "precision": self.precision}
 
     def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
         """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
@@ -184,19 +212,20 @@ class Touch2InsertEstimator(Estimator):
             raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
         if len(hole_pts) < 10:
             raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
+        grids = CloudGrids(peg_pts, hole_pts, self._pool)
         hyps = multi_start_icp(
             peg_pts,
             hole_pts,
             proc.icp_init_step_deg,
             proc.icp_max_iterations,
             proc.icp_inlier_distance_mm,
+            grids=grids,
         )
         best = hyps[0]
         anchor = peg_pts.mean(axis=0)
         margin = margin_to_rival(
             hyps,
-            peg_pts,
-            hole_pts,
+            grids,
             proc.icp_inlier_distance_mm,
             max(0.5, 5 * proc.icp_inlier_distance_mm),
         )
