@@ -101,9 +101,11 @@ def test_folded_cnn_computes_the_same_gradients_as_the_trained_net():
     x = cnn_input(img, bg)
     with torch.inference_mode():
         ref = net(x.contiguous())
-        out = FoldedGradientNet(net)(x)
-    assert out.shape == ref.shape == (1, 2, 48, 64)
+        folded = FoldedGradientNet(net)
+        out, from_frames = folded(x), folded.gradients(img, bg)
+    assert out.shape == from_frames.shape == ref.shape == (1, 2, 48, 64)
     assert float((out - ref).abs().max()) < 1e-4 * float(ref.abs().max())
+    assert float((from_frames - ref).abs().max()) < 1e-4 * float(ref.abs().max())
 
 
 def test_bfloat16_cnn_stays_within_a_few_thousandths_of_the_float32_gradients():
@@ -126,17 +128,6 @@ def test_bfloat16_cnn_stays_within_a_few_thousandths_of_the_float32_gradients():
     model.precision = "float16"
     with pytest.raises(EstimationError, match="precision must be one of"):
         model.predict(img, bg)
-
-
-def test_native_bfloat16_is_read_from_the_cpu_flags(tmp_path):
-    from plugins.estimator.cnn_inference import fused_kernels, native_bfloat16
-
-    amx, plain = tmp_path / "amx", tmp_path / "plain"
-    amx.write_text("processor : 0\nflags : fpu avx2 avx512f amx_bf16 amx_tile\n")
-    plain.write_text("processor : 0\nflags : fpu avx2 avx512f\n")
-    assert native_bfloat16(amx) == fused_kernels()
-    assert not native_bfloat16(plain)
-    assert not native_bfloat16(tmp_path / "missing")
 
 
 def l_shape(T: SE2, sign: float) -> np.ndarray:

@@ -250,13 +250,11 @@ def test_an_opening_run_out_of_the_view_is_flagged_and_a_centred_one_is_not(reci
 
 
 def test_precision_param_picks_the_cnn_arithmetic_and_rejects_what_cannot_run(recipes):
-    from plugins.estimator.cnn_inference import native_bfloat16
-
     recipe = recipes["usb_c"]
-    auto = Touch2InsertEstimator({}, PluginContext(recipe, 0))
-    assert auto.health()["precision"] == ("bfloat16" if native_bfloat16() else "float32")
-    pinned = Touch2InsertEstimator({"precision": "float32"}, PluginContext(recipe, 0))
-    assert pinned.reconstructor.model.precision == "float32"
+    default = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    assert default.health()["precision"] == default.reconstructor.model.precision == "float32"
+    fast = Touch2InsertEstimator({"precision": "bfloat16"}, PluginContext(recipe, 0))
+    assert fast.reconstructor.model.precision == "bfloat16"
     mlp = Touch2InsertEstimator({"gradient_model": "mlp"}, PluginContext(recipe, 0))
     assert mlp.precision == "float32"
     with pytest.raises(EstimationError, match="bfloat16 is for"):

@@ -126,8 +126,7 @@ class CNNGradientModel(GradientModel):
             raise EstimationError(f"CNN input must be a multiple of 4 pixels, got {h}×{w}")
         torch_threads(self.threads)
         with torch.inference_mode():
-            x = cnn_input(image, background)
-            out = self.inference_net()(x)[0].contiguous().numpy()
+            out = self.inference_net().gradients(image, background)[0].contiguous().numpy()
         return out[0].astype(np.float64), out[1].astype(np.float64)
 
     def save(self, path: Path) -> None:

@@ -11,10 +11,11 @@ several times faster on a 2-core CPU.
   ``up(W_b b) + W_a a``: bilinear upsampling is linear per channel, and its weights sum to
   one, so the bias passes through. The wide tensor is never built, and the upsampling runs
   on the narrow one.
-- ``dtype=torch.bfloat16`` stores weights and feature maps in bfloat16 (oneDNN accumulates in
-  float32); the input and the output stay float32. On CPUs with native bfloat16 arithmetic
-  (AVX512-BF16, AMX) it is about 2× faster again; the gradients move by about 0.003 px/px
-  on average, a few percent of the model's own error (see :func:`native_bfloat16`).
+- ``dtype=torch.bfloat16`` stores weights and feature maps after the stem in bfloat16
+  (oneDNN accumulates in float32); the stem, the input and the output stay float32. On CPUs
+  with native bfloat16 arithmetic (AVX512-BF16, AMX) the net is about 2× faster again
+  (elsewhere oneDNN emulates it, slower than float32); the gradients move by about
+  0.003 px/px on average.
 
 Without oneDNN's fused kernels (a torch build without them), the same layers run as plain
 convolution, addition and ReLU: slower, same result.
@@ -23,8 +24,8 @@ convolution, addition and ReLU: slower, same result.
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -38,19 +39,6 @@ def fused_kernels() -> bool:
     return torch.backends.mkldnn.is_available() and hasattr(
         torch.ops.mkldnn, "_convolution_pointwise"
     )
-
-
-@functools.cache
-def native_bfloat16(cpuinfo: Path = Path("/proc/cpuinfo")) -> bool:
-    """Whether the CPU computes in bfloat16 natively (the ``avx512_bf16`` or ``amx_bf16``
-    flag); elsewhere oneDNN emulates it, slower than float32. False when it cannot tell."""
-    try:
-        flags = next(
-            (line for line in cpuinfo.read_text().splitlines() if line.startswith("flags")), ""
-        ).split()
-    except OSError:
-        return False
-    return fused_kernels() and ("avx512_bf16" in flags or "amx_bf16" in flags)
 
 
 def fold_batch_norm(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -137,13 +125,24 @@ class _SplitJoin:
 class FoldedGradientNet:
     """Callable (N, 8, H, W) float32 channels-last → (N, 2, H, W) float32, equal to the net
     it was built from (to float rounding, or to bfloat16's with ``dtype=torch.bfloat16``).
-    Built from a trained net in eval mode; holds no gradients."""
+    Built from a trained net in eval mode; holds no gradients. :meth:`gradients` takes the
+    frames themselves and skips building the 8-channel input."""
 
     def __init__(self, net: nn.Module, dtype: torch.dtype = torch.float32):
         net = net.eval()
         self.dtype = dtype
         with torch.no_grad():
             self.stem = _Conv.folded(net.stem, dtype)
+            # the stem is linear in its input [I/255, (I − B)/255, x, y]: its image part and
+            # the part fixed by the background B and the frame size, see gradients()
+            conv = net.stem[0]
+            w, self._stem_bias = fold_batch_norm(conv, net.stem[1])
+            # in float32 whatever dtype: the image part and the fixed part nearly cancel
+            # where the gel is untouched, which bfloat16's 8 bits cannot resolve
+            self._stem_image = _Conv((w[:, 0:3] + w[:, 3:6]) / 255.0, None, True,
+                                     conv.stride, conv.padding)  # fmt: skip
+            self._stem_fixed = torch.cat([-w[:, 3:6] / 255.0, w[:, 6:8]], dim=1)
+            self._fixed: tuple[tuple[int, tuple[int, ...]], torch.Tensor] | None = None
             self.stage1 = [_Conv.folded(net.stage1[0], dtype)]
             self.stage1 += [_Bottleneck(b, dtype) for b in net.stage1[1:]]
             self.stage3 = [_Conv.folded(net.stage3[0], dtype)]
@@ -157,7 +156,36 @@ class FoldedGradientNet:
             self.out = _Conv(net.out.weight.detach(), net.out.bias.detach(), False, dtype=dtype)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        s = self.stem(x.to(self.dtype))
+        return self._body(self.stem(x.to(self.dtype)))
+
+    def gradients(self, image: np.ndarray, background: np.ndarray) -> torch.Tensor:
+        """(1, 2, H, W) float32 from uint8 RGB frames (H, W, 3): the same as calling the net
+        on :func:`~plugins.estimator.cnn.cnn_input`. The stem's background and position part
+        is computed once per background and added to the image part's convolution in its
+        fused kernel, both in float32."""
+        pixels = torch.from_numpy(image)[None].permute(0, 3, 1, 2).float()
+        stem = self._stem_image(pixels, residual=self._fixed_part(background))
+        return self._body(stem.to(self.dtype))
+
+    def _fixed_part(self, background: np.ndarray) -> torch.Tensor:
+        """The stem's response (1, C, H, W) to [−B/255, x, y] plus its bias, cached for the
+        last background seen (threads may race to compute it: same result)."""
+        key = (hash(background.tobytes()), background.shape)
+        if self._fixed is None or self._fixed[0] != key:
+            h, w = background.shape[:2]
+            chans = np.empty((h, w, 5), np.float32)
+            chans[..., 0:3] = background
+            chans[..., 3] = (np.arange(w, dtype=np.float32) / np.float32(w - 1))[None, :]
+            chans[..., 4] = (np.arange(h, dtype=np.float32) / np.float32(h - 1))[:, None]
+            x = torch.from_numpy(chans)[None].permute(0, 3, 1, 2)
+            conv = self.stem
+            with torch.no_grad():
+                fixed = F.conv2d(x, self._stem_fixed, self._stem_bias, conv.stride, conv.padding)
+            self._fixed = key, fixed.contiguous(memory_format=torch.channels_last)
+        return self._fixed[1]
+
+    def _body(self, s: torch.Tensor) -> torch.Tensor:
+        """Everything after the stem: stem features (N, C, H, W) → (N, 2, H, W) float32."""
         a = s
         for layer in self.stage1:
             a = layer(a)

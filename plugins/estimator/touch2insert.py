@@ -17,8 +17,9 @@ estimate's largest errors are there: the cut end pulls the peg cloud along its l
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
-``precision`` (the CNN's arithmetic: ``auto`` (default) is ``bfloat16`` on a CPU with native
-bfloat16 arithmetic and ``float32`` elsewhere; pin it to get the same numbers on every PC).
+``precision`` (the CNN's arithmetic: ``float32``, default, or ``bfloat16``: about 5 ms faster
+an estimate on a CPU with native bfloat16 (AVX512-BF16, AMX), slower elsewhere, and a few
+percent less accurate on the development poses).
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ import numpy as np
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame, check_params
 from cell.errors import EstimationError
 from plugins.estimator import filtering
-from plugins.estimator.cnn_inference import native_bfloat16
 from plugins.estimator.gradient_models import BFLOAT16_MODELS, load_model
 from plugins.estimator.reconstruction import Reconstructor
 from plugins.estimator.registration import (
@@ -57,7 +57,7 @@ PARAMS = {
     "precision",
 }
 THRESHOLDS = ("plateau", "fixed")
-PRECISIONS = ("auto", "float32", "bfloat16")
+PRECISIONS = ("float32", "bfloat16")
 
 
 class Touch2InsertEstimator(Estimator):
@@ -77,7 +77,16 @@ class Touch2InsertEstimator(Estimator):
         if self.threads < 1:
             raise EstimationError(f"touch2insert: threads must be ≥ 1, got {self.threads}")
         self.reconstructor.model.threads = max(1, self.threads // 2)
-        self.precision = self._precision(str(params.get("precision", "auto")))
+        self.precision = str(params.get("precision", "float32"))
+        if self.precision not in PRECISIONS:
+            raise EstimationError(
+                f"touch2insert: precision must be one of {PRECISIONS}, got {self.precision!r}"
+            )
+        if self.precision == "bfloat16" and self.model_name not in BFLOAT16_MODELS:
+            raise EstimationError(
+                f"touch2insert: precision bfloat16 is for {sorted(BFLOAT16_MODELS)}, "
+                f"not {self.model_name!r}"
+            )
         self.reconstructor.model.precision = self.precision
         self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
         self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
@@ -101,22 +110,6 @@ class Touch2InsertEstimator(Estimator):
         # opening (the recipe's outline area in subsampling cells)
         peg_area_mm2 = float(self.recipe.peg.outline_polygon().area)
         self.min_opening_points = int(0.1 * peg_area_mm2 / self.subsample_mm**2)
-
-    def _precision(self, asked: str) -> str:
-        """The gradient model's arithmetic for the ``precision`` param."""
-        if asked not in PRECISIONS:
-            raise EstimationError(
-                f"touch2insert: precision must be one of {PRECISIONS}, got {asked!r}"
-            )
-        can_bf16 = self.model_name in BFLOAT16_MODELS
-        if asked == "auto":
-            return "bfloat16" if can_bf16 and native_bfloat16() else "float32"
-        if asked == "bfloat16" and not can_bf16:
-            raise EstimationError(
-                f"touch2insert: precision bfloat16 is for {sorted(BFLOAT16_MODELS)}, "
-                f"not {self.model_name!r}"
-            )
-        return asked
 
     def health(self) -> dict[str, Any]:
         return {"ok": True, "gradient_model": self.model_name, "precision": self.precision}
