@@ -141,7 +141,8 @@ def dbscan_labels(points: np.ndarray, eps_mm: float, min_samples: int) -> np.nda
     lists; this takes ~2 ms.
     """
     n = len(points)
-    tree = cKDTree(points)
+    # an unbalanced tree builds ~3× faster and finds the same pairs
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(eps_mm, output_type="ndarray")
     counts = 1 + np.bincount(pairs.ravel(), minlength=n)
     core = counts >= min_samples
@@ -159,11 +160,18 @@ def dbscan_labels(points: np.ndarray, eps_mm: float, min_samples: int) -> np.nda
     )
     _, components = csgraph.connected_components(graph, directed=False)
     labels[core_idx] = components
-    border = np.flatnonzero(~core)
-    if len(border):
-        d, j = cKDTree(points[core_idx]).query(points[border], distance_upper_bound=eps_mm)
-        near = np.isfinite(d)
-        labels[border[near]] = components[j[near]]
+    # a border point joins its nearest core neighbour's cluster: among its pairs with a
+    # core point, the shortest (pairs sorted by border point, then by distance)
+    mixed = pairs[core[pairs[:, 0]] != core[pairs[:, 1]]]
+    if len(mixed):
+        to_core = np.where(core[mixed[:, 0]], mixed[:, 0], mixed[:, 1])
+        from_border = np.where(core[mixed[:, 0]], mixed[:, 1], mixed[:, 0])
+        dist = np.hypot(*(points[to_core] - points[from_border]).T)
+        order = np.lexsort((dist, from_border))
+        first = np.ones(len(order), bool)
+        first[1:] = from_border[order[1:]] != from_border[order[:-1]]
+        nearest = order[first]
+        labels[from_border[nearest]] = labels[to_core[nearest]]
     return labels
 
 
@@ -209,14 +217,16 @@ def remove_background(
         background = max(areas, key=areas.get)
         return [c for c in clusters if c != background]
 
-    kept = paper_rule()
+    inner = []
     if view_mm is not None:
         inner = [
             c for c in clusters if not reaches_view_border(points[labels == c], view_mm, border_mm)
         ]
-        if inner:
-            sizes = {c: int((labels == c).sum()) for c in inner}
-            kept = [c for c in inner if sizes[c] >= min_fraction * max(sizes.values())]
+    if inner:
+        sizes = {c: int((labels == c).sum()) for c in inner}
+        kept = [c for c in inner if sizes[c] >= min_fraction * max(sizes.values())]
+    else:
+        kept = paper_rule()
     return points[np.isin(labels, kept)], labels
 
 
