@@ -280,13 +280,13 @@ def multi_start_icp(
 
 
 def same_placements(
-    placed_tree: cKDTree,
+    placed_lookup: cKDTree | GridNearest,
     placed: np.ndarray,
     anchors: tuple[np.ndarray, np.ndarray],
     tol_mm: float,
 ) -> np.ndarray:
     """For B other placements of the peg cloud, whether each covers the same place as one
-    placement (a KD-tree of it): (B,) bool.
+    placement (a nearest-point look-up of it: a KD-tree or a :class:`GridNearest`): (B,) bool.
 
     ``placed`` (B, N, 2) are the other placed clouds, ``anchors`` the cloud's centroid under
     the one placement (2,) and under the others (B, 2). Same means the mean distance from the
@@ -297,7 +297,7 @@ def same_placements(
     same = np.zeros(len(placed), bool)
     if near.any():
         cap = 4.0 * tol_mm
-        d, _ = placed_tree.query(placed[near], distance_upper_bound=cap)
+        d, _ = placed_lookup.query(placed[near])
         same[near] = np.minimum(d, cap).mean(axis=1) <= tol_mm
     return same
 
@@ -324,17 +324,17 @@ def margin_to_rival(
     best = hypotheses[0]
     peg, hole = grids.peg_points, grids.hole_points
     centre = peg.mean(axis=0)
-    placed_best = cKDTree(best.transform.apply(peg))
     probe = peg[:: max(1, len(peg) // 200)]  # a mean distance needs no more points
-    best_centre = best.transform.apply(centre[None])[0]
+    to_best = np.linalg.inv(best.transform.as_matrix())
 
     def twins(mats: np.ndarray) -> np.ndarray:
-        """Which of the placements (B, 3, 3) are twins of the best one: (B,) bool."""
-        rot, shift = mats[:, :2, :2], mats[:, :2, 2]
+        """Which of the placements (B, 3, 3) are twins of the best one: (B,) bool. Compared
+        in the peg's own frame (each placement followed by the best one's inverse), on the
+        peg cloud's grid."""
+        rel = to_best[None] @ mats
+        rot, shift = rel[:, :2, :2], rel[:, :2, 2]
         placed = probe[None] @ rot.transpose(0, 2, 1) + shift[:, None, :]
-        return same_placements(
-            placed_best, placed, (best_centre, rot @ centre + shift), trans_tol_mm
-        )
+        return same_placements(grids.peg, placed, (centre, rot @ centre + shift), trans_tol_mm)
 
     def ratio(m: np.ndarray) -> float:
         return float(grid_inlier_ratios(m[None, :2, :2], m[None, :2, 2], grids, inlier_mm)[0][0])
