@@ -204,7 +204,7 @@ def multi_start_icp(
     inlier_mm: float,
     refine_iterations: int = 30,
     refine_tol_mm: float = 1e-6,
-    coarse_points: int = 300,
+    coarse_points: int = 200,
     prune_after: int = 6,
     keep_starts: int = 6,
     score_stride: int = 4,
