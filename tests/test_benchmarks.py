@@ -130,6 +130,23 @@ def test_bfloat16_cnn_stays_within_a_few_thousandths_of_the_float32_gradients():
         model.predict(img, bg)
 
 
+def test_cnn_layers_compute_the_same_without_the_fused_kernels(monkeypatch):
+    import torch
+
+    from plugins.estimator import cnn_inference
+    from plugins.estimator.cnn import CNNGradientModel
+
+    model = CNNGradientModel.load(WEIGHTS_DIR / "cnn.npz")
+    rng = np.random.default_rng(6)
+    bg = rng.integers(90, 110, (48, 64, 3), dtype=np.uint8)
+    img = np.clip(bg + rng.normal(0, 25, bg.shape), 0, 255).astype(np.uint8)
+    with torch.inference_mode():
+        fused = cnn_inference.FoldedGradientNet(model.net).gradients(img, bg)
+        monkeypatch.setattr(cnn_inference, "fused_kernels", lambda: False)
+        plain = cnn_inference.FoldedGradientNet(model.net).gradients(img, bg)
+    assert float((fused - plain).abs().max()) < 1e-4 * float(plain.abs().max())
+
+
 def l_shape(T: SE2, sign: float) -> np.ndarray:
     """An L-shaped 1 mm bump (sign +1) or recess (−1) at pose T, (240, 320) mm."""
     rows, cols = np.mgrid[0:240, 0:320]

@@ -225,7 +225,8 @@ def multi_start_icp(
     """
     if len(peg) < 3 or len(hole) < 3:
         return []
-    grids = grids or CloudGrids(peg, hole)
+    if grids is None:
+        grids = CloudGrids(peg, hole)
     hole_nn = grids.hole
     cp, ch = peg.mean(axis=0), hole.mean(axis=0)
     coarse = peg[:: max(1, len(peg) // coarse_points)]  # the starts iterate on a subset
@@ -315,9 +316,10 @@ def margin_to_rival(
     which is what symmetry means for any symmetry order: a 180° twin need not land the
     cloud's centroid on the same spot when the cloud is slightly asymmetric. A candidate
     rival is first refined by ICP to convergence (up to ``max_refined`` of them), as the best
-    one was, and both are scored on all points, so like is compared with like. Both are
-    scored and the rival refined on the grid look-ups: a ratio needs no finer
-    correspondences than a 0.02 mm cell, and they are ten times cheaper than a KD-tree.
+    one was, and both are then scored on all points, so like is compared with like. The
+    refinement, the scores and the twin test all use the clouds' grid look-ups: a ratio needs
+    no finer correspondences than a 0.02 mm cell, and they are ten times cheaper than a
+    KD-tree.
     """
     if not hypotheses:
         return 0.0

@@ -34,6 +34,7 @@ import numpy as np
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame, check_params
 from cell.errors import EstimationError
 from plugins.estimator import filtering
+from plugins.estimator.cnn_inference import PRECISIONS as CNN_PRECISIONS
 from plugins.estimator.gradient_models import BFLOAT16_MODELS, load_model
 from plugins.estimator.reconstruction import Reconstructor
 from plugins.estimator.registration import (
@@ -57,7 +58,7 @@ PARAMS = {
     "precision",
 }
 THRESHOLDS = ("plateau", "fixed")
-PRECISIONS = ("float32", "bfloat16")
+PRECISIONS = tuple(CNN_PRECISIONS)
 
 
 class Touch2InsertEstimator(Estimator):
