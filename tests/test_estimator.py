@@ -293,10 +293,15 @@ def test_estimator_rejects_unknown_params(recipes):
     "params, message",
     [
         ({"threshold": "relative"}, "threshold must be one of"),
-        ({"plateau_fraction": 1.5}, "(0, 1)"),
+        ({"plateau_fraction": 1.5}, "plateau_fraction must be in \\(0, 1\\)"),
+        ({"plateau_radius_mm": 0}, "plateau_radius_mm must be > 0"),
+        ({"height_floor_mm": -0.1}, "height_floor_mm must be ≥ 0"),
+        ({"subsample_mm": "fine"}, "subsample_mm must be a number, got 'fine'"),
+        ({"ambiguity_margin": float("nan")}, "ambiguity_margin must be in"),
+        ({"level_sigma_mm": -2}, "level_sigma_mm must be > 0 or null"),
     ],
 )
-def test_estimator_rejects_a_bad_threshold_setting(recipes, params, message):
+def test_estimator_rejects_a_bad_numeric_or_threshold_setting(recipes, params, message):
     with pytest.raises(EstimationError, match=message):
         Touch2InsertEstimator(params, PluginContext(recipes["usb_c"], 0))
 

@@ -25,6 +25,7 @@ percent less accurate on the development poses).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,21 @@ THRESHOLDS = ("plateau", "fixed")
 PRECISIONS = tuple(CNN_PRECISIONS)
 
 
+def _number(
+    params: dict[str, Any], name: str, default: float, valid: Callable[[float], bool], rule: str
+) -> float:
+    """The numeric plugin param ``name`` (``default`` when absent), or EstimationError
+    naming it when it is not a number or breaks ``rule``."""
+    raw = params.get(name, default)
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        raise EstimationError(f"touch2insert: {name} must be a number, got {raw!r}") from None
+    if not (np.isfinite(value) and valid(value)):
+        raise EstimationError(f"touch2insert: {name} must be {rule}, got {value}")
+    return value
+
+
 class Touch2InsertEstimator(Estimator):
     """Reconstruct, filter, register."""
 
@@ -90,23 +106,27 @@ class Touch2InsertEstimator(Estimator):
             )
         self.reconstructor.model.precision = self.precision
         self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
-        self.ambiguity_margin = float(params.get("ambiguity_margin", 0.03))
-        self.subsample_mm = float(params.get("subsample_mm", 0.12))
+        self.ambiguity_margin = _number(
+            params, "ambiguity_margin", 0.03, lambda v: 0.0 <= v < 1.0, "in [0, 1)"
+        )
+        self.subsample_mm = _number(params, "subsample_mm", 0.12, lambda v: v > 0.0, "> 0")
         # Gaussian width (mm) of the reference surface that removes integration drift
         # (see filtering.masked_level); None = the paper's global levels.
-        self.level_sigma_mm = params.get("level_sigma_mm", 2.0)
+        self.level_sigma_mm = (
+            None
+            if params.get("level_sigma_mm", 2.0) is None
+            else _number(params, "level_sigma_mm", 2.0, lambda v: v > 0.0, "> 0 or null")
+        )
         self.threshold = str(params.get("threshold", "plateau"))
         if self.threshold not in THRESHOLDS:
             raise EstimationError(
                 f"touch2insert: threshold must be one of {THRESHOLDS}, got {self.threshold!r}"
             )
-        self.plateau_fraction = float(params.get("plateau_fraction", 0.6))
-        if not 0.0 < self.plateau_fraction < 1.0:
-            raise EstimationError(
-                f"touch2insert: plateau_fraction must be in (0, 1), got {self.plateau_fraction}"
-            )
-        self.plateau_radius_mm = float(params.get("plateau_radius_mm", 0.8))
-        self.height_floor_mm = float(params.get("height_floor_mm", 0.1))
+        self.plateau_fraction = _number(
+            params, "plateau_fraction", 0.6, lambda v: 0.0 < v < 1.0, "in (0, 1)"
+        )
+        self.plateau_radius_mm = _number(params, "plateau_radius_mm", 0.8, lambda v: v > 0.0, "> 0")
+        self.height_floor_mm = _number(params, "height_floor_mm", 0.1, lambda v: v >= 0.0, "≥ 0")
         # a hole cluster with less than a tenth of the peg's cross-section cannot be the
         # opening (the recipe's outline area in subsampling cells)
         peg_area_mm2 = float(self.recipe.peg.outline_polygon().area)
