@@ -221,6 +221,7 @@ def test_sweep_measures_how_much_of_the_hole_leaves_the_view(recipes):
 def test_retouch_benchmark_touches_a_cut_opening_again_centred_and_scores_that(
     tmp_path, monkeypatch, recipes
 ):
+    from cell import benchmarks
     from cell.benchmarks import estimation_errors, retouched_errors, t2i_estimator
 
     monkeypatch.setenv("TOUCH2INSERT_CACHE", str(tmp_path))
@@ -228,9 +229,22 @@ def test_retouch_benchmark_touches_a_cut_opening_again_centred_and_scores_that(
     # development poses: the first runs 0.6 mm off the view's short side, the second is inside
     ds = touch_dataset(recipe, [SE2(0.5, -3.5, 90.0), SE2(0.5, -1.0, 90.0)], seed=5)
     est = t2i_estimator(recipe, "cnn")
+
+    class TickClock:
+        """A clock one second further at every reading: a pose's seconds count its estimates."""
+
+        now = 0.0
+
+        def perf_counter(self) -> float:
+            self.now += 1.0
+            return self.now
+
+    monkeypatch.setattr(benchmarks, "time", TickClock())
     one = estimation_errors(ds, lambda p, h, b: est.estimate(p, h, b).T_sp_sh, 180)
     two, retouched = retouched_errors(ds, est)
     assert retouched == 1
     assert two[1].trans_mm == pytest.approx(one[1].trans_mm)  # an uncut opening is kept
-    assert two[0].trans_mm < 0.1 and two[0].seconds > one[0].seconds  # both estimates timed
+    assert two[0].trans_mm < 0.1
+    # both of the cut pose's estimates are timed, the uncut one's once
+    assert [e.seconds for e in one] == [1.0, 1.0] and [e.seconds for e in two] == [2.0, 1.0]
     assert len(list(tmp_path.glob("usb_c-*.npz"))) == 2  # the re-touch is rendered and cached
