@@ -224,17 +224,26 @@ def estimation_errors(
     out = []
     for i, truth in enumerate(ds.poses):
         peg, hole = ds.frames(i)
-        t0 = time.perf_counter()
-        try:
-            est = method(peg, hole, bg)
-        except (CellError, ValueError) as exc:  # a failed estimate is a data point
-            out.append(PoseError(math.nan, math.nan, time.perf_counter() - t0, str(exc)))
+        est, seconds, failed = timed_estimate(method, peg, hole, bg)
+        if failed:
+            out.append(PoseError(math.nan, math.nan, seconds, failed))
         else:
             et, er = pose_error(est, truth, symmetry)
-            out.append(PoseError(et, er, time.perf_counter() - t0, "", est))
+            out.append(PoseError(et, er, seconds, "", est))
         if progress:
             progress()
     return out
+
+
+def timed_estimate(estimate: Callable[..., Any], *frames: Any) -> tuple[Any, float, str]:
+    """Call ``estimate(*frames)``: its result (None if it failed), the seconds it took, and
+    why it failed ("" if it did not). A failed estimate is a data point, not an error."""
+    t0 = time.perf_counter()
+    try:
+        result = estimate(*frames)
+    except (CellError, ValueError) as exc:
+        return None, time.perf_counter() - t0, str(exc)
+    return result, time.perf_counter() - t0, ""
 
 
 def retouched_errors(
@@ -265,14 +274,11 @@ def retouched_errors(
         for j, (i, truth) in enumerate(pending.items()):
             peg, _ = ds.frames(i)
             _, hole = holes.frames(i if touch == 0 else j)
-            t0 = time.perf_counter()
-            try:
-                est = estimator.estimate(peg, hole, bg)
-            except (CellError, ValueError) as exc:
-                spent[i] += time.perf_counter() - t0
-                out[i] = PoseError(math.nan, math.nan, spent[i], str(exc))
+            est, seconds, failed = timed_estimate(estimator.estimate, peg, hole, bg)
+            spent[i] += seconds
+            if failed:
+                out[i] = PoseError(math.nan, math.nan, spent[i], failed)
                 continue
-            spent[i] += time.perf_counter() - t0
             et, er = pose_error(est.T_sp_sh, truth, symmetry)
             out[i] = PoseError(et, er, spent[i], "", est.T_sp_sh)
             why, may_insert = retouch_reason(est, process)

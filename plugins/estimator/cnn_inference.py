@@ -178,7 +178,7 @@ class FoldedGradientNet:
             chans[..., 3] = (np.arange(w, dtype=np.float32) / np.float32(w - 1))[None, :]
             chans[..., 4] = (np.arange(h, dtype=np.float32) / np.float32(h - 1))[:, None]
             x = torch.from_numpy(chans)[None].permute(0, 3, 1, 2)
-            conv = self.stem
+            conv = self._stem_image
             with torch.no_grad():
                 fixed = F.conv2d(x, self._stem_fixed, self._stem_bias, conv.stride, conv.padding)
             self._fixed = key, fixed.contiguous(memory_format=torch.channels_last)

@@ -345,7 +345,6 @@ def margin_to_rival(
     if not others:
         return best.inlier_ratio
     is_twin = twins(np.stack([h.transform.as_matrix() for h in others]))
-    best_ratio = None
     refined = 0
     for h in (h for h, twin in zip(others, is_twin, strict=True) if not twin):
         if refined >= max_refined:
@@ -354,8 +353,7 @@ def margin_to_rival(
         m, _ = icp_2d(peg, hole, grids.hole, h.transform.as_matrix(), 30, 1e-5)
         if twins(m[None])[0]:
             continue
-        best_ratio = ratio(best.transform.as_matrix()) if best_ratio is None else best_ratio
-        return max(0.0, best_ratio - ratio(m))
+        return max(0.0, ratio(best.transform.as_matrix()) - ratio(m))
     return best.inlier_ratio
 
 
