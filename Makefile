@@ -36,6 +36,7 @@ benchmarks: $(STAMP)
 	$(BIN)/cell bench reconstruction --out $(BENCH_OUT)
 	$(BIN)/cell bench estimation --model mlp --model lut --out $(BENCH_OUT)
 	$(BIN)/cell bench estimation --method touch2insert --method touch2insert+retouch --model cnn --out $(BENCH_OUT)/cnn
+	$(BIN)/cell bench estimation --method touch2insert --model cnn --precision bfloat16 --out $(BENCH_OUT)/cnn-bfloat16
 	$(BIN)/cell bench estimation --sweep --model cnn --out $(BENCH_OUT)
 	$(BIN)/cell bench insertion --cycles 100 --out $(BENCH_OUT)
 	$(BIN)/python -m cell.benchdoc $(BENCH_OUT) > docs/benchmarks.md

@@ -19,10 +19,19 @@ SECTIONS = (
         "cell bench estimation --method touch2insert --method touch2insert+retouch --model cnn "
         "--out docs/benchmarks/cnn",
     ),
+    (
+        "cnn-bfloat16/estimation",
+        "cell bench estimation --method touch2insert --model cnn --precision bfloat16 "
+        "--out docs/benchmarks/cnn-bfloat16",
+    ),
     ("sweep", "cell bench estimation --sweep --model cnn --out docs/benchmarks"),
     ("insertion", "cell bench insertion --cycles 100 --out docs/benchmarks"),
 )
 
+TITLES = {
+    "cnn/estimation": "Estimation with the CNN",
+    "cnn-bfloat16/estimation": "Estimation with the CNN in bfloat16 (the precision param)",
+}
 
 #: mean translation error (mm) past which a sweep value counts as broken: the 0.2 mm lead-in
 #: chamfer of the USB-C and Lightning receptacles, beyond which insertion misses
@@ -71,7 +80,7 @@ def assemble(folder: Path) -> str:
     ]
     for stem, command in SECTIONS:
         md = folder / f"{stem}.md"
-        title = "Estimation with the CNN" if stem.startswith("cnn/") else stem.capitalize()
+        title = TITLES.get(stem, stem.capitalize())
         parts += [f"## {title}", "", f"```sh\n{command}\n```", ""]
         parts.append(md.read_text() if md.exists() else f"_not run yet: {md} is missing_\n")
         if stem == "sweep" and md.with_suffix(".csv").exists():

@@ -174,21 +174,34 @@ class PoseError:
     estimate: SE2 | None = None
 
 
-def t2i_estimator(recipe, model: str):
-    """The touch2insert estimator with gradient model ``model`` and default params."""
+def t2i_estimator(recipe, model: str, precision: str = "float32"):
+    """The touch2insert estimator with gradient model ``model``, its arithmetic
+    ``precision`` (the estimator's param) and otherwise default params."""
     from plugins.estimator.touch2insert import Touch2InsertEstimator
 
-    return Touch2InsertEstimator({"gradient_model": model}, PluginContext(recipe, 0, None))
+    params = {"gradient_model": model, "precision": precision}
+    return Touch2InsertEstimator(params, PluginContext(recipe, 0, None))
 
 
-def estimation_methods(recipe, models: list[str]) -> dict[str, Callable]:
-    """Method name → f(peg, hole, background) → T_sp_sh. GT uses the rendered gel heights."""
+def t2i_method(model: str, precision: str = "float32") -> str:
+    """The benchmark's name for touch2insert with ``model``: ``touch2insert[cnn]``, and
+    ``touch2insert[cnn,bfloat16]`` when it runs in another precision than float32."""
+    return (
+        f"touch2insert[{model}]" if precision == "float32" else f"touch2insert[{model},{precision}]"
+    )
+
+
+def estimation_methods(
+    recipe, models: list[str], precision: str = "float32"
+) -> dict[str, Callable]:
+    """Method name → f(peg, hole, background) → T_sp_sh. GT uses the rendered gel heights.
+    ``precision`` is the touch2insert estimators' arithmetic (see :func:`t2i_method`)."""
     from plugins.estimator import baselines
 
     methods: dict[str, Callable] = {}
-    estimators = {m: t2i_estimator(recipe, m) for m in models}
+    estimators = {m: t2i_estimator(recipe, m, precision) for m in models}
     for m, est in estimators.items():
-        methods[f"touch2insert[{m}]"] = lambda p, h, b, est=est: est.estimate(p, h, b).T_sp_sh
+        methods[t2i_method(m, precision)] = lambda p, h, b, est=est: est.estimate(p, h, b).T_sp_sh
     gt = estimators[models[0]]  # its filtering and registration; its model only for baselines
 
     def ground_truth(p, h, b):
@@ -374,9 +387,11 @@ def estimation_figures(
     datasets: list[TouchDataset],
     results: dict[tuple[str, str], list[PoseError]],
     model: str,
+    precision: str = "float32",
 ) -> list[Path]:
-    """Error histograms per connector, and touch2insert's best and worst registration
-    overlays (peg red, moved by the estimate; hole blue), like the paper's Fig. 5 and 6."""
+    """Error histograms per connector, and touch2insert's (``model`` in ``precision``) best
+    and worst registration overlays (peg red, moved by the estimate; hole blue), like the
+    paper's Fig. 5 and 6."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -401,13 +416,13 @@ def estimation_figures(
         paths.append(folder / f"hist_{name}.png")
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
-        errs = results.get((f"touch2insert[{model}]", name))
+        errs = results.get((t2i_method(model, precision), name))
         if not errs:
             continue
         ok = [i for i, e in enumerate(errs) if not e.failed]
         if not ok:
             continue
-        est = t2i_estimator(ds.recipe, model)
+        est = t2i_estimator(ds.recipe, model, precision)
         fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
         bg = ds.background()
         for ax, (label, i) in zip(

@@ -347,6 +347,11 @@ def bench_estimation(
         "way: an opening cut by the view is touched again, centred on the estimate",
     ),
     model: list[str] = typer.Option(["cnn", "mlp", "lut"], help="gradient models for touch2insert"),
+    precision: str = typer.Option(
+        "float32",
+        help="touch2insert's arithmetic (the estimator's precision param): float32, or bfloat16 "
+        "(cnn only; its rows are named touch2insert[cnn,bfloat16])",
+    ),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown, CSV and figures"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
     sweep: bool = typer.Option(
@@ -356,6 +361,7 @@ def bench_estimation(
     ),
 ) -> None:
     """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°)."""
+    _check_precision(precision, model, sweep)
     if sweep:
         from cell.sweep import sweep_figure, sweep_table
 
@@ -376,6 +382,7 @@ def bench_estimation(
         estimation_row,
         retouched_errors,
         t2i_estimator,
+        t2i_method,
     )
 
     _, recipes = _bench_recipes(connector, recipe)
@@ -386,7 +393,7 @@ def bench_estimation(
     )
     results = {}
     for ds in datasets:
-        methods = estimation_methods(ds.recipe, model)
+        methods = estimation_methods(ds.recipe, model, precision)
         chosen = {k: f for k, f in methods.items() if k.split("[")[0] in method or k in method}
         retouch = model if "touch2insert+retouch" in method else []
         with _bench_progress(ds.recipe.name) as progress:
@@ -398,8 +405,9 @@ def bench_estimation(
                 results[(name, ds.recipe.name)] = errs
                 table.rows.append(estimation_row(name, ds.recipe, errs))
             for m in retouch:
-                errs, n = retouched_errors(ds, t2i_estimator(ds.recipe, m), advance)
-                name = f"touch2insert[{m}]+retouch"
+                est = t2i_estimator(ds.recipe, m, precision)
+                errs, n = retouched_errors(ds, est, advance)
+                name = f"{t2i_method(m, precision)}+retouch"
                 results[(name, ds.recipe.name)] = errs
                 table.rows.append(estimation_row(name, ds.recipe, errs, {"re-touched": n}))
     table.notes += [
@@ -415,9 +423,25 @@ def bench_estimation(
         "feature-match stands in for EDTER + OmniGlue (OpenCV Canny + ORB + RANSAC).",
     ]
     if out_dir is not None:
-        for p in estimation_figures(out_dir, datasets, results, model[0]):
+        for p in estimation_figures(out_dir, datasets, results, model[0], precision):
             err.print(f"wrote {p}")
     _bench_report(table, out_dir, "estimation", json_out, {"seed": seed, "poses": poses})
+
+
+def _check_precision(precision: str, models: list[str], sweep: bool) -> None:
+    """Exit with a clear message unless every touch2insert model runs in ``precision``."""
+    from plugins.estimator.gradient_models import BFLOAT16_MODELS
+    from plugins.estimator.touch2insert import PRECISIONS
+
+    if precision not in PRECISIONS:
+        _fail(f"--precision must be one of {list(PRECISIONS)}, got {precision!r}")
+    if precision == "float32":
+        return
+    if sweep:
+        _fail("--sweep runs in float32 only; drop --precision")
+    others = [m for m in models if m not in BFLOAT16_MODELS]
+    if others:
+        _fail(f"--precision {precision} is for {sorted(BFLOAT16_MODELS)} only, not {others}")
 
 
 @bench_app.command("reconstruction")

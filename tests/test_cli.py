@@ -124,6 +124,20 @@ def test_bench_estimation_json_reports_every_statistic_beside_the_paper(tmp_path
     ]
 
 
+def test_bench_estimation_in_bfloat16_names_its_rows_and_refuses_other_models(tmp_path):
+    args = ["estimation", "--connector", "audio_jack", "--poses", "1", "--seed", "5"]
+    args += ["--method", "touch2insert", "--method", "touch2insert+retouch", "--model", "cnn"]
+    proc = bench(tmp_path, *args, "--precision", "bfloat16", "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = {r["method"]: r for r in json.loads(proc.stdout)["rows"]}
+    assert set(rows) == {"touch2insert[cnn,bfloat16]", "touch2insert[cnn,bfloat16]+retouch"}
+    assert 0 <= rows["touch2insert[cnn,bfloat16]"]["trans mean"] < 1.0
+    mlp = bench(tmp_path, "estimation", "--poses", "1", "--model", "mlp", "--precision", "bfloat16")
+    assert mlp.returncode == 2 and "bfloat16 is for ['cnn'] only, not ['mlp']" in mlp.stderr
+    typo = bench(tmp_path, "estimation", "--poses", "1", "--precision", "fp16")
+    assert typo.returncode == 2 and "--precision must be one of" in typo.stderr
+
+
 def test_bench_reconstruction_writes_markdown_and_csv(tmp_path):
     proc = bench(
         tmp_path, "reconstruction", "--connector", "usb_c", "--poses", "1", "--out", tmp_path
