@@ -203,6 +203,12 @@ class Estimator(Plugin):
     #: Oracle estimators set this so every report can label them.
     is_oracle: bool = False
 
+    def prepare(self, background: TactileFrame) -> None:
+        """Start on whatever depends only on the no-contact ``background`` frame, as soon as
+        it is captured, so that it runs while the robot moves on instead of inside the
+        estimate. Optional (the default does nothing); :meth:`estimate` must return the same
+        whether or not it was called, and with any background."""
+
     @abc.abstractmethod
     def estimate(
         self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame | None

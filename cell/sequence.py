@@ -178,6 +178,7 @@ class Cycle:
         self.p.robot.move_to(sensor_over_jig, safe_z)
         self.record.background = self.p.sensor.background()
         self.p.logger.frame(self.now(), self.record.background)
+        self.p.estimator.prepare(self.record.background)  # runs on while the robot moves
         self.p.robot.move_to(sensor_over_jig, 0.0)
         self._T_w_sp = self.p.robot.pose()[0] @ f.T_ee_sensor.to_se2()
         self.record.peg = self.p.sensor.capture("peg")

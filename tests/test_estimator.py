@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -274,6 +276,36 @@ def test_parallel_reconstruction_gives_the_sequential_estimate(recipes):
     assert np.array_equal(one.hole_points_mm.shape, two.hole_points_mm.shape)
     with pytest.raises(EstimationError, match="threads"):
         Touch2InsertEstimator({"threads": 0}, PluginContext(recipe, 0))
+
+
+def test_prepared_background_is_not_reconstructed_again_and_changes_nothing(recipes):
+    recipe = recipes["usb_c"]
+    peg, hole, bg = _frames(recipe, SE2(0.1, -0.1, 0.0), SE2(1.5, -2.0, 35.0), 5)
+    plain = Touch2InsertEstimator({}, PluginContext(recipe, 0)).estimate(peg, hole, bg)
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    model = estimator.reconstructor.model
+    seen = []
+    predict = model.predict
+
+    def spy(image, background):
+        seen.append((image is background, threading.current_thread() is threading.main_thread()))
+        return predict(image, background)
+
+    model.predict = spy
+    estimator.prepare(bg)  # on the worker pool
+    prepared = estimator.estimate(peg, hole, bg)
+    # the background once, on a worker; the peg on a worker, the hole here
+    assert seen[0] == (True, False) and sorted(seen[1:]) == [(False, False), (False, True)]
+    assert np.array_equal(prepared.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
+    # a frame that cannot be a background fails the estimate it is given to, named; a
+    # failed prepare() does not fail an estimate on another background
+    bad = TactileFrame(np.zeros((8, 8, 3), np.uint8), MM_PER_PIXEL, 0.0)
+    estimator.prepare(bad)
+    again = estimator.estimate(peg, hole, bg)
+    assert np.array_equal(again.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
+    estimator.prepare(bad)
+    with pytest.raises(EstimationError, match="differ in shape"):
+        estimator.estimate(peg, hole, bad)
 
 
 def test_estimator_without_contact_raises(recipes):

@@ -106,6 +106,30 @@ def test_an_opening_cut_by_the_view_is_re_touched_centred_and_then_inserted(tmp_
     assert result.error["trans_mm"] < 0.1
 
 
+def test_the_background_is_handed_to_the_estimator_when_captured_before_the_touches(
+    tmp_path, monkeypatch
+):
+    runner = Runner(CONNECTORS / "audio_jack.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    est, sensor, calls = runner.estimator, runner.sensor, []
+
+    def spy(obj, name, label):
+        original = getattr(obj, name)
+
+        def call(*args):
+            calls.append((label(*args), args[-1]))
+            return original(*args)
+
+        monkeypatch.setattr(obj, name, call)
+
+    spy(est, "prepare", lambda bg: "prepare")
+    spy(est, "estimate", lambda peg, hole, bg: "estimate")
+    spy(sensor, "capture", lambda kind: f"capture {kind}")
+    result = runner.run_cycle(0)
+    assert result.outcome == "success", result.cause
+    assert [c[0] for c in calls] == ["prepare", "capture peg", "capture hole", "estimate"]
+    assert calls[0][1] is calls[-1][1]  # the very background frame the estimate is given
+
+
 def test_emergency_stop_ends_safe(tmp_path):
     calls = {"n": 0}
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from plugins.estimator.gradient_models import GradientModel
@@ -15,6 +17,7 @@ class Reconstructor:
         self.model = model
         self._solvers: dict[tuple[int, int], PoissonSolver] = {}
         self._background_height: dict[int, np.ndarray] = {}
+        self._background_lock = threading.Lock()  # one thread computes, the others wait
 
     def _solver(self, shape: tuple[int, int]) -> PoissonSolver:
         if shape not in self._solvers:
@@ -22,15 +25,17 @@ class Reconstructor:
         return self._solvers[shape]
 
     def prepare(self, background: np.ndarray) -> np.ndarray:
-        """The no-contact frame's height (H, W) in px, reconstructed once and cached (call
-        it before frames are reconstructed in parallel)."""
+        """The no-contact frame's height (H, W) in px, reconstructed once and cached (the
+        latest background only). Thread-safe: a call while another thread reconstructs the
+        same frame waits for its result."""
         key = hash(background.tobytes())
-        if key not in self._background_height:
-            solver = self._solver(background.shape[:2])
-            self._background_height = {
-                key: solver.solve(*self.model.predict(background, background))
-            }
-        return self._background_height[key]
+        with self._background_lock:
+            if key not in self._background_height:
+                solver = self._solver(background.shape[:2])
+                self._background_height = {
+                    key: solver.solve(*self.model.predict(background, background))
+                }
+            return self._background_height[key]
 
     def height_mm(
         self, image: np.ndarray, background: np.ndarray, mm_per_pixel: float

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -106,6 +106,7 @@ class Touch2InsertEstimator(Estimator):
             )
         self.reconstructor.model.precision = self.precision
         self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
+        self._preparing: Future | None = None  # the background started by prepare()
         self.ambiguity_margin = _number(
             params, "ambiguity_margin", 0.03, lambda v: 0.0 <= v < 1.0, "in [0, 1)"
         )
@@ -135,8 +136,22 @@ class Touch2InsertEstimator(Estimator):
     def health(self) -> dict[str, Any]:
         return {"ok": True, "gradient_model": self.model_name, "precision": self.precision}
 
+    def prepare(self, background: TactileFrame) -> None:
+        """Reconstruct the no-contact frame (about 30 ms: a CNN pass and a Poisson solve) on
+        the worker pool, while the cell goes on to touch; :meth:`estimate` then finds it
+        done. Without a pool (``threads: 1``) it runs here."""
+        if self._pool is None:
+            self.reconstructor.prepare(background.image)
+        else:
+            self._preparing = self._pool.submit(self.reconstructor.prepare, background.image)
+
     def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
         """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
+        if self._preparing is not None:
+            job, self._preparing = self._preparing, None
+            # wait for it so as not to reconstruct the same frame twice; whatever it raised
+            # is raised again by the call below, for this estimate's own background
+            wait([job])
         self.reconstructor.prepare(background.image)
 
         def peg_side():
