@@ -23,6 +23,7 @@ from cell.contracts import PluginContext
 from cell.errors import CellError
 from cell.geometry import SE2, pose_error
 from plugins.estimator.gradient_models import load_model
+from plugins.estimator.photometric import match_illumination
 from plugins.sensor.taxim_sensor import MM_PER_PIXEL
 
 #: Paper Table III (MLP, CNN): MAE Gx, Gy (mm/pixel), θx, θy (degrees).
@@ -135,8 +136,9 @@ def reconstruction_table(
             idx = [0] if part == "peg" else range(len(ds.poses))
             for i in idx:
                 frame = ds.frames(i)[0 if part == "peg" else 1]
+                image = match_illumination(frame.image, bg)  # as the estimator reads it
                 for m, model in loaded.items():
-                    gx, gy = model.predict(frame.image, bg)
+                    gx, gy = model.predict(image, bg)
                     errs[m].append(gradient_mae(gx, gy, frame.truth.grad_x, frame.truth.grad_y))
                 if progress:
                     progress()
@@ -157,7 +159,11 @@ def reconstruction_table(
                 table.rows.append(row)
     table.notes.append(
         "G in mm/pixel and θ = arctan(G) in degrees over all H×W pixels, as the paper defines "
-        "them; ground truth is the deformed gel Taxim rendered. Paper numbers: real sensor."
+        "them; ground truth is the deformed gel Taxim rendered. Paper numbers: real sensor.",
+    )
+    table.notes.append(
+        "Frames are brought to their background's brightness first, as the estimator reads "
+        "them (plugins/estimator/photometric.py).",
     )
     return table
 

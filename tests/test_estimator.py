@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 from cell.contracts import PluginContext, TactileFrame
 from cell.errors import EstimationError
 from cell.geometry import SE2, pose_error, rounded_rectangle
-from plugins.estimator import filtering
+from plugins.estimator import filtering, photometric
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
 from plugins.estimator.registration import (
@@ -306,6 +306,49 @@ def test_prepared_background_is_not_reconstructed_again_and_changes_nothing(reci
     estimator.prepare(bad)
     with pytest.raises(EstimationError, match="differ in shape"):
         estimator.estimate(peg, hole, bad)
+
+
+def test_illumination_matching_recovers_each_channels_gain_and_refuses_what_is_not_a_match():
+    rng = np.random.default_rng(21)
+    noise = NoiseModel(1.0, 0.0, 0.0, np.random.default_rng(22))
+    background = noise.apply(no_contact_image())
+    touched = background.copy()
+    touched[60:120, 100:200] = rng.integers(0, 255, (60, 100, 3))  # a textured minority
+    gain = np.array([1.04, 0.97, 1.02], np.float32)
+    drifted = np.clip(touched * gain + 0.5, 0, 255).astype(np.uint8)
+    assert np.allclose(photometric.channel_gains(drifted, background), gain, atol=0.003)
+    matched = photometric.match_illumination(drifted, background)
+    flat = np.ones(background.shape[:2], bool)
+    flat[60:120, 100:200] = False
+    assert np.abs(matched[flat].astype(float) - background[flat]).mean() < 1.5
+    assert photometric.match_illumination(background, background) is background
+    with pytest.raises(EstimationError, match="too dark"):
+        photometric.channel_gains(drifted, np.zeros_like(background))
+    dimmed = (background * np.float32(0.3) + 0.5).astype(np.uint8)  # an LED failed
+    with pytest.raises(EstimationError, match=r"0\.3\d× as bright as its background in channel 0"):
+        photometric.channel_gains(dimmed, background)
+
+
+def test_a_brightness_drift_between_background_and_touches_is_corrected(recipes):
+    recipe = recipes["usb_c"]
+    peg, hole, bg = _frames(recipe, SE2(0.1, -0.1, 0.0), SE2(1.5, -2.0, 35.0), 5)
+    truth = SE2(1.5, -2.0, 35.0) @ SE2(0.1, -0.1, 0.0).inverse()
+
+    def drifted(frame, gain):
+        image = np.clip(frame.image * np.float32(gain) + 0.5, 0, 255).astype(np.uint8)
+        return TactileFrame(image, frame.mm_per_pixel, 0.0, frame.kind)
+
+    peg_d, hole_d = drifted(peg, [1.04, 0.97, 1.03]), drifted(hole, [0.96, 1.03, 0.98])
+    corrected = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    assert corrected.health()["illumination_correction"] is True
+    trans, _ = pose_error(corrected.estimate(peg_d, hole_d, bg).T_sp_sh, truth, 180)
+    assert trans < 0.1
+    raw = Touch2InsertEstimator({"illumination_correction": False}, PluginContext(recipe, 0))
+    assert raw.health()["illumination_correction"] is False
+    raw_trans, _ = pose_error(raw.estimate(peg_d, hole_d, bg).T_sp_sh, truth, 180)
+    assert raw_trans > 0.2  # read as captured, the drift is taken for slope (0.38 mm here)
+    with pytest.raises(EstimationError, match="illumination_correction must be true or false"):
+        Touch2InsertEstimator({"illumination_correction": "yes"}, PluginContext(recipe, 0))
 
 
 def test_estimator_without_contact_raises(recipes):

@@ -19,7 +19,9 @@ Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_m
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
 ``precision`` (the CNN's arithmetic: ``float32``, default, or ``bfloat16``: about 5 ms faster
 an estimate on a CPU with native bfloat16 (AVX512-BF16, AMX), slower elsewhere, and a few
-percent less accurate on the development poses).
+percent less accurate on the development poses), ``illumination_correction`` (default true:
+each frame is brought to its background's brightness before the gradient model, see
+:mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper).
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ PARAMS = {
     "plateau_radius_mm",
     "height_floor_mm",
     "precision",
+    "illumination_correction",
 }
 THRESHOLDS = ("plateau", "fixed")
 PRECISIONS = tuple(CNN_PRECISIONS)
@@ -85,8 +88,13 @@ class Touch2InsertEstimator(Estimator):
         self.recipe = context.recipe
         self.model_name = str(params.get("gradient_model", "cnn"))
         weights = params.get("weights")
+        correction = params.get("illumination_correction", True)
+        if not isinstance(correction, bool):
+            raise EstimationError(
+                f"touch2insert: illumination_correction must be true or false, got {correction!r}"
+            )
         self.reconstructor = Reconstructor(
-            load_model(self.model_name, Path(weights) if weights else None)
+            load_model(self.model_name, Path(weights) if weights else None), correction
         )
         # cores to use: with two or more, peg and hole are reconstructed side by side, each
         # with half of them as torch intra-op threads (faster than one frame on two threads)
@@ -134,7 +142,12 @@ class Touch2InsertEstimator(Estimator):
         self.min_opening_points = int(0.1 * peg_area_mm2 / self.subsample_mm**2)
 
     def health(self) -> dict[str, Any]:
-        return {"ok": True, "gradient_model": self.model_name, "precision": self.precision}
+        return {
+            "ok": True,
+            "gradient_model": self.model_name,
+            "precision": self.precision,
+            "illumination_correction": self.reconstructor.match_illumination,
+        }
 
     def prepare(self, background: TactileFrame) -> None:
         """Reconstruct the no-contact frame (about 30 ms: a CNN pass and a Poisson solve) on
