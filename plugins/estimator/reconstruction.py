@@ -14,13 +14,13 @@ from plugins.estimator.poisson import PoissonSolver
 class Reconstructor:
     """Reconstructs indentation height maps with one gradient model and a cached solver.
 
-    With ``match_illumination`` (default) each frame is first brought to its background's
-    brightness (:func:`plugins.estimator.photometric.match_illumination`).
+    With ``illumination_correction`` (default) each frame is first brought to its
+    background's brightness (:func:`plugins.estimator.photometric.match_illumination`).
     """
 
-    def __init__(self, model: GradientModel, match_illumination: bool = True):
+    def __init__(self, model: GradientModel, illumination_correction: bool = True):
         self.model = model
-        self.match_illumination = match_illumination
+        self.illumination_correction = illumination_correction
         self._solvers: dict[tuple[int, int], PoissonSolver] = {}
         self._background_height: dict[int, np.ndarray] = {}
         self._background_lock = threading.Lock()  # one thread computes, the others wait
@@ -48,7 +48,7 @@ class Reconstructor:
     ) -> np.ndarray:
         """Indentation (H, W) in mm: the frame's height minus the no-contact frame's height."""
         reference = self.prepare(background)
-        if self.match_illumination:
+        if self.illumination_correction:
             image = match_illumination(image, background)
         gx, gy = self.model.predict(image, background)
         return (self._solver(image.shape[:2]).solve(gx, gy) - reference) * mm_per_pixel

@@ -146,7 +146,7 @@ class Touch2InsertEstimator(Estimator):
             "ok": True,
             "gradient_model": self.model_name,
             "precision": self.precision,
-            "illumination_correction": self.reconstructor.match_illumination,
+            "illumination_correction": self.reconstructor.illumination_correction,
         }
 
     def prepare(self, background: TactileFrame) -> None:
