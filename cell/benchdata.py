@@ -9,7 +9,8 @@ so a cache hit and a fresh render give identical frames.
 
 The paper's Table I grid: Δx, Δy ∈ {−4, −3, −2, −1, 1, 2, 3, 4} mm, Δθ ∈ {0, 45, …, 315}°
 (512 poses). The peg touch is centred (``T_s_peg`` = identity), so truth ``T_sp_sh`` is
-``T_s_hole``.
+``T_s_hole``. The grid (with dataset seed 1000) is for measuring only; parameters are chosen
+on seeded development sets (:data:`POSE_SETS`) drawn over the same ±4 mm range.
 """
 
 from __future__ import annotations
@@ -49,6 +50,43 @@ def paper_grid() -> list[SE2]:
         SE2(float(x), float(y), float(t))
         for x, y, t in itertools.product(GRID_OFFSETS_MM, GRID_OFFSETS_MM, GRID_ANGLES_DEG)
     ]
+
+
+def random_poses(seed: int, count: int, offset_mm: float = 4.0) -> list[SE2]:
+    """``count`` development poses: Δx, Δy ~ U(−offset_mm, offset_mm) mm, Δθ ~ U(0, 360)°
+    (the cell's real-robot perturbation), drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    xs, ys = rng.uniform(-offset_mm, offset_mm, count), rng.uniform(-offset_mm, offset_mm, count)
+    thetas = rng.uniform(0.0, 360.0, count)
+    return [SE2(float(x), float(y), float(t)) for x, y, t in zip(xs, ys, thetas, strict=True)]
+
+
+def edge_poses(seed: int, count: int, inner_mm: float = 3.0, offset_mm: float = 4.0) -> list[SE2]:
+    """``count`` development poses near the edge of the view: |Δx|, |Δy| ~ U(inner_mm,
+    offset_mm) mm with random signs, Δθ ~ U(0, 360)°, drawn from ``seed`` (where long
+    openings run off the view)."""
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(count):
+        x, y = rng.uniform(inner_mm, offset_mm, 2) * rng.choice([-1.0, 1.0], 2)
+        poses.append(SE2(float(x), float(y), float(rng.uniform(0.0, 360.0))))
+    return poses
+
+
+def grid_subset(count: int) -> list[SE2]:
+    """``count`` poses of :func:`paper_grid`: a fixed subset, the same for every seed."""
+    grid = paper_grid()
+    keep = sorted(np.random.default_rng(512).permutation(len(grid))[:count])
+    return [grid[i] for i in keep]
+
+
+#: Pose sets by name → f(seed, count) → poses. ``grid`` is the paper's (the measuring set);
+#: ``random`` and ``edge`` are the development sets parameters are chosen on.
+POSE_SETS: dict[str, Callable[[int, int], list[SE2]]] = {
+    "grid": lambda seed, count: grid_subset(count),
+    "random": random_poses,
+    "edge": edge_poses,
+}
 
 
 def cache_dir() -> Path:

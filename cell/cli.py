@@ -308,14 +308,12 @@ def _bench_report(table, out_dir: Path | None, stem: str, json_out: bool, extra:
         out.print(f"wrote {p}")
 
 
-def _datasets(recipes, poses: int, seed: int):
-    import numpy as np
+def _datasets(recipes, poses: int, seed: int, pose_set: str = "grid"):
+    """Each recipe's dataset of ``poses`` poses of ``pose_set`` (``cell.benchdata.POSE_SETS``;
+    the grid's subset is the same for every seed, the others are drawn from ``seed``)."""
+    from cell.benchdata import POSE_SETS, touch_dataset
 
-    from cell.benchdata import paper_grid, touch_dataset
-
-    grid = paper_grid()  # a fixed subset (the same for every seed) when fewer poses are asked
-    keep = sorted(np.random.default_rng(512).permutation(len(grid))[:poses])
-    chosen = [grid[i] for i in keep]
+    chosen = POSE_SETS[pose_set](seed, poses)
     datasets = []
     with _bench_progress("rendering (cached)") as progress:
         task = progress.add_task("render", total=len(recipes) * len(chosen))
@@ -339,8 +337,20 @@ RECIPE_OPTION = typer.Option([], help="extra recipe files to benchmark (repeatab
 def bench_estimation(
     connector: list[str] = CONNECTOR_OPTION,
     recipe: list[Path] = RECIPE_OPTION,
-    poses: int = typer.Option(512, min=1, max=512, help="poses of the paper's 512-pose grid"),
-    seed: int = typer.Option(1000, help="sensor-noise seed of the dataset (never tuned on)"),
+    poses: int = typer.Option(
+        512, min=1, max=512, help="poses: of the paper's 512-pose grid, or drawn (--pose-set)"
+    ),
+    seed: int = typer.Option(
+        1000,
+        help="sensor-noise seed of the dataset, and of the poses of a development --pose-set "
+        "(the grid with seed 1000 is for measuring: never tune on it)",
+    ),
+    pose_set: str = typer.Option(
+        "grid",
+        help="grid: the paper's; random: Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°; edge: |Δx|, "
+        "|Δy| ~ U(3, 4) mm (openings run off the view). random and edge are development sets, "
+        "drawn from --seed, for choosing parameters (e.g. --pose-set random --seed 77 --poses 48)",
+    ),
     method: list[str] = typer.Option(
         ["touch2insert", "touch2insert+retouch", "gt-height", "w/o-preprocess", "feature-match"],
         help="methods (touch2insert runs once per --model); touch2insert+retouch is the cell's "
@@ -360,8 +370,10 @@ def bench_estimation(
         help="instead: error against noise, illumination drift, press depth, hole off view",
     ),
 ) -> None:
-    """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°)."""
+    """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°),
+    or over a seeded development pose set."""
     _check_precision(precision, model, sweep)
+    _check_pose_set(pose_set, sweep)
     if sweep:
         from cell.sweep import sweep_figure, sweep_table
 
@@ -386,11 +398,11 @@ def bench_estimation(
     )
 
     _, recipes = _bench_recipes(connector, recipe)
-    datasets = _datasets(recipes, poses, seed)
-    table = Table(
-        f"Estimation (paper Table I): {len(datasets[0].poses)} poses, seed {seed}",
-        ESTIMATION_COLUMNS,
-    )
+    datasets = _datasets(recipes, poses, seed, pose_set)
+    title = f"Estimation (paper Table I): {len(datasets[0].poses)} poses, seed {seed}"
+    if pose_set != "grid":
+        title = f"Estimation on development poses ({pose_set}, seed {seed}): {poses} poses"
+    table = Table(title, ESTIMATION_COLUMNS)
     results = {}
     for ds in datasets:
         methods = estimation_methods(ds.recipe, model, precision)
@@ -425,7 +437,18 @@ def bench_estimation(
     if out_dir is not None:
         for p in estimation_figures(out_dir, datasets, results, model[0], precision):
             err.print(f"wrote {p}")
-    _bench_report(table, out_dir, "estimation", json_out, {"seed": seed, "poses": poses})
+    meta = {"seed": seed, "poses": poses, "pose_set": pose_set}
+    _bench_report(table, out_dir, "estimation", json_out, meta)
+
+
+def _check_pose_set(pose_set: str, sweep: bool) -> None:
+    """Exit with a clear message unless ``pose_set`` is a known set the command can use."""
+    from cell.benchdata import POSE_SETS
+
+    if pose_set not in POSE_SETS:
+        _fail(f"--pose-set must be one of {list(POSE_SETS)}, got {pose_set!r}")
+    if sweep and pose_set != "grid":
+        _fail("--pose-set is for the estimation table; --sweep draws its own poses")
 
 
 def _check_precision(precision: str, models: list[str], sweep: bool) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cell.benchdata import paper_grid, touch_dataset
+from cell.benchdata import POSE_SETS, edge_poses, paper_grid, random_poses, touch_dataset
 from cell.benchmarks import gradient_mae
 from cell.errors import EstimationError
 from cell.geometry import SE2
@@ -18,6 +18,19 @@ def test_paper_grid_is_the_512_poses_of_table_one():
     assert len(grid) == 512 and len({(p.x_mm, p.y_mm, p.theta_deg) for p in grid}) == 512
     assert {p.x_mm for p in grid} == {-4, -3, -2, -1, 1, 2, 3, 4}
     assert {p.theta_deg for p in grid} == set(range(0, 360, 45))
+
+
+def test_development_pose_sets_are_seeded_and_span_the_grid_range():
+    again = random_poses(77, 48)
+    assert random_poses(77, 48) == again and random_poses(78, 48) != again
+    xy = np.array([(p.x_mm, p.y_mm) for p in again])
+    assert np.abs(xy).max() <= 4.0 and np.abs(xy).max() > 3.5 and np.abs(xy).min() < 0.5
+    near_edge = np.array([(p.x_mm, p.y_mm, p.theta_deg) for p in edge_poses(78, 24)])
+    assert ((np.abs(near_edge[:, :2]) >= 3.0) & (np.abs(near_edge[:, :2]) <= 4.0)).all()
+    assert (np.sign(near_edge[:, :2]) < 0).any() and (np.sign(near_edge[:, :2]) > 0).any()
+    assert ((near_edge[:, 2] >= 0) & (near_edge[:, 2] < 360)).all()
+    assert POSE_SETS["grid"](1000, 512) == paper_grid()
+    assert POSE_SETS["grid"](5, 16) == POSE_SETS["grid"](1000, 16)  # the same subset per seed
 
 
 def test_dataset_cache_hit_gives_identical_noisy_frames(tmp_path, monkeypatch, recipes):

@@ -138,6 +138,24 @@ def test_bench_estimation_in_bfloat16_names_its_rows_and_refuses_other_models(tm
     assert typo.returncode == 2 and "--precision must be one of" in typo.stderr
 
 
+def test_bench_estimation_on_a_development_pose_set_says_so_and_refuses_unknown_sets(tmp_path):
+    args = ["estimation", "--connector", "audio_jack", "--poses", "2", "--seed", "78"]
+    args += ["--pose-set", "edge", "--method", "gt-height", "--model", "cnn", "--json"]
+    proc = bench(tmp_path, *args)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["pose_set"] == "edge" and doc["seed"] == 78
+    assert doc["title"].startswith("Estimation on development poses (edge, seed 78)")
+    (row,) = doc["rows"]
+    assert row["poses"] == 2 and 0 <= row["trans mean"] < 0.5
+    bogus = bench(tmp_path, "estimation", "--poses", "1", "--pose-set", "test")
+    assert bogus.returncode == 2 and "--pose-set must be one of ['grid', 'random', 'edge']" in (
+        bogus.stderr
+    )
+    swept = bench(tmp_path, "estimation", "--sweep", "--pose-set", "random")
+    assert swept.returncode == 2 and "--sweep draws its own poses" in swept.stderr
+
+
 def test_bench_reconstruction_writes_markdown_and_csv(tmp_path):
     proc = bench(
         tmp_path, "reconstruction", "--connector", "usb_c", "--poses", "1", "--out", tmp_path
