@@ -41,4 +41,10 @@ benchmarks: $(STAMP)
 	$(BIN)/cell bench insertion --cycles 100 --out $(BENCH_OUT)
 	$(BIN)/python -m cell.benchdoc $(BENCH_OUT) > docs/benchmarks.md
 
-.PHONY: install demo test diagram browser benchmarks
+# The development pose sets parameters are chosen on (never the grid): a few minutes.
+DEV_METHODS := --model cnn --method touch2insert --method touch2insert+retouch --method gt-height
+dev-benchmarks: $(STAMP)
+	$(BIN)/cell bench estimation --pose-set random --seed 77 --poses 48 $(DEV_METHODS)
+	$(BIN)/cell bench estimation --pose-set edge --seed 78 --poses 24 $(DEV_METHODS)
+
+.PHONY: install demo test diagram browser benchmarks dev-benchmarks
