@@ -399,9 +399,12 @@ def bench_estimation(
 
     _, recipes = _bench_recipes(connector, recipe)
     datasets = _datasets(recipes, poses, seed, pose_set)
-    title = f"Estimation (paper Table I): {len(datasets[0].poses)} poses, seed {seed}"
-    if pose_set != "grid":
-        title = f"Estimation on development poses ({pose_set}, seed {seed}): {poses} poses"
+    count = len(datasets[0].poses)
+    title = (
+        f"Estimation (paper Table I): {count} poses, seed {seed}"
+        if pose_set == "grid"
+        else f"Estimation on development poses ({pose_set}, seed {seed}): {count} poses"
+    )
     table = Table(title, ESTIMATION_COLUMNS)
     results = {}
     for ds in datasets:
