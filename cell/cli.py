@@ -51,18 +51,32 @@ def run(
     live_host: str = typer.Option("127.0.0.1", help="live view address"),
     live_port: int = typer.Option(8765, help="live view port (0 picks a free one)"),
 ) -> None:
-    """Run insertion cycles; one line per cycle, then a summary. Exit 1 if any cycle failed."""
+    """Run insertion cycles; one line per cycle, then a summary. Exit 1 if any cycle failed.
+
+    Ctrl-C is an e-stop and SIGTERM a controlled stop: the motion stops within one control
+    period, the cycle takes the safe state (stop, retract, release) and is logged; no further
+    cycle starts, and the exit code is 130 (Ctrl-C) or 143 (SIGTERM). A second Ctrl-C during
+    the safe state's retract forces the stop: the arm holds where it is.
+    """
+    from cell.estop import EStop
     from cell.runner import Runner, resolve_recipe, summarize
 
-    stop = {"requested": False}
+    estop = EStop()
 
-    def on_sigint(signum, frame):  # first Ctrl-C: e-stop the cycle into the safe state
-        if stop["requested"]:
-            raise KeyboardInterrupt
-        stop["requested"] = True
-        err.print("[yellow]e-stop requested: finishing in the safe state[/]")
+    def on_signal(signum, frame):
+        """SIGINT is the operator's e-stop, SIGTERM a controlled stop: both stop the motion
+        within one control period and take the safe state. A second SIGINT forces the stop
+        (the safe state's retract is interrupted); a third is Python's KeyboardInterrupt."""
+        if signum == signal.SIGTERM:
+            estop.request("SIGTERM", "controlled stop (SIGTERM)")
+            return
+        estop.request("SIGINT", "operator e-stop (Ctrl-C)" if not estop.requested else (
+            "second Ctrl-C: stop forced"))
+        if len(estop.requests) >= 2:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
-    signal.signal(signal.SIGINT, on_sigint)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     try:
         runner = Runner(
             resolve_recipe(recipe),
@@ -70,7 +84,7 @@ def run(
             seed,
             estimator,
             log_dir,
-            estop_requested=lambda: stop["requested"],
+            estop=estop,
             live=(live_host, live_port) if live else None,
         )
     except CellError as exc:
@@ -110,8 +124,6 @@ def run(
                     soft_wrap=True,
                 )
             progress.advance(task)
-            if stop["requested"]:
-                break
     runner.close()
     s = summarize(results)
     if not json_lines:
@@ -132,6 +144,10 @@ def run(
             t.add_row("failure", f"{n} × {cause}")
         t.add_row("logs", str(log_dir))
         out.print(t)
+    if estop.requested:  # 128 + the signal's number, as a shell reports a stopped command
+        first = estop.first
+        err.print(f"[yellow]stopped: {first.reason}; {len(results)} cycle(s) run[/]")
+        raise typer.Exit(143 if first.source == "SIGTERM" else 130)
     raise typer.Exit(0 if s["success"] == s["cycles"] else 1)
 
 

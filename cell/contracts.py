@@ -14,6 +14,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cell.errors import TactileImageError
+from cell.estop import EStop
 from cell.geometry import SE2
 from cell.recipe import ConnectorRecipe
 
@@ -115,6 +116,8 @@ class InsertionResult:
     max_force_n: float
     trace: list[Wrench]
     detail: dict[str, Any] = field(default_factory=dict)
+    #: the insertion was interrupted by an e-stop request (the robot stopped; see ``cause``)
+    stopped_by_estop: bool = False
 
 
 @dataclass
@@ -124,6 +127,8 @@ class PluginContext:
     recipe: ConnectorRecipe
     seed: int
     world: Any = None  # cell.world.SimWorld in simulation, None on real hardware
+    #: the cell's e-stop latch; robot plugins poll it once per control period while moving
+    estop: EStop = field(default_factory=EStop)
 
 
 def check_params(plugin: str, params: dict[str, Any], known: set[str], error: type[Exception]):
@@ -163,7 +168,15 @@ class TactileSensor(Plugin):
 
 
 class Robot(Plugin):
-    """The arm, its gripper and its wrist force/torque sensor; planar poses plus height."""
+    """The arm, its gripper and its wrist force/torque sensor; planar poses plus height.
+
+    Every motion and the insertion poll ``context.estop`` once per ``control_period_s`` and
+    stop (raising :class:`cell.errors.EmergencyStop`, or returning an insertion result with
+    ``stopped_by_estop``) within one period of a request.
+    """
+
+    #: the period (s) at which the plugin commands motion and polls the e-stop
+    control_period_s: float = 0.0
 
     @abc.abstractmethod
     def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:

@@ -42,7 +42,12 @@ class TactileImageError(CellError):
 
 
 class EmergencyStop(CellError):
-    """An e-stop event was raised during the cycle."""
+    """An e-stop (or a controlled stop) was requested during the cycle; ``request`` is the
+    :class:`cell.estop.StopRequest` that caused it, when known."""
+
+    def __init__(self, message: str, request=None):
+        super().__init__(message)
+        self.request = request
 
 
 class CycleTimeout(CellError):

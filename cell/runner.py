@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -21,6 +21,7 @@ import numpy as np
 from cell import __version__, logindex, registry
 from cell.contracts import PluginContext
 from cell.errors import PluginError
+from cell.estop import EStop
 from cell.geometry import pose_error
 from cell.recipe import CellConfig, ConnectorRecipe, load_cell, load_recipe
 from cell.sequence import Cycle, Plugins
@@ -93,7 +94,7 @@ class Runner:
         seed: int = 0,
         estimator: str | None = None,
         log_dir: str | Path = "logs",
-        estop_requested: Callable[[], bool] = lambda: False,
+        estop: EStop | None = None,
         live: tuple[str, int] | None = None,
     ):
         self.live = live  # (host, port) of a Foxglove live view, or None
@@ -115,7 +116,7 @@ class Runner:
             )
         self.seed = seed
         self.log_dir = Path(log_dir)
-        self.estop_requested = estop_requested
+        self.estop = estop if estop is not None else EStop()
         self.world: SimWorld | None = None
         self.loopback = None  # plugins.simulators.loopback_cell.LoopbackCell, or None
         self.declared_cell = self.cell
@@ -133,7 +134,10 @@ class Runner:
                 f.T_ee_sensor.to_se2(),
                 np.random.default_rng(seed),
             )
-        self.context = PluginContext(self.recipe, seed, self.world)
+        if self.world is not None:
+            world = self.world
+            self.estop.sim_clock = lambda: world.clock_s
+        self.context = PluginContext(self.recipe, seed, self.world, self.estop)
         self.plugins: list = []
         try:
             self.sensor = _instantiate("sensor", self.cell.sensor, self.context)
@@ -198,7 +202,7 @@ class Runner:
                 self.cell,
                 Plugins(self.sensor, self.robot, self.estimator, logger),
                 self.world,
-                self.estop_requested,
+                self.estop,
             ).run()
         finally:
             logger.close_cycle()
@@ -269,7 +273,10 @@ class Runner:
         )
 
     def run(self, cycles: int) -> Iterator[CycleResult]:
+        """Run up to ``cycles`` cycles; none starts once a stop was requested."""
         for i in range(cycles):
+            if self.estop.requested:
+                return
             yield self.run_cycle(i)
 
     def close(self) -> None:

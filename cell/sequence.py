@@ -24,7 +24,17 @@ import numpy as np
 from transitions import Machine
 
 from cell.contracts import Estimate, InsertionResult, RunLogger, TactileFrame
-from cell.errors import CellError, CycleTimeout, DeviceError, EmergencyStop, EstimationError
+from cell.errors import (
+    CellError,
+    CycleTimeout,
+    DeviceError,
+    DeviceTimeoutError,
+    EmergencyStop,
+    EstimationError,
+    GraspLostError,
+    PluginError,
+)
+from cell.estop import EStop
 from cell.geometry import SE2, ee_target
 from cell.recipe import CellConfig, ConnectorRecipe
 
@@ -78,6 +88,35 @@ def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
     return centre
 
 
+class ForceLimitError(CellError):
+    """The insertion's axial force exceeded the recipe's force limit."""
+
+
+class InsertionFailed(CellError):
+    """The insertion did not reach its depth (missed, wedged, jammed)."""
+
+
+def failure_kind(exc: BaseException) -> str:
+    """The failure's kind, one word the fault matrix, the audit and the stats can group on."""
+    if isinstance(exc, EmergencyStop):
+        source = getattr(exc.request, "source", "")
+        return "controlled_stop" if source == "SIGTERM" else "emergency_stop"
+    for cls, kind in (
+        (CycleTimeout, "state_timeout"),
+        (ForceLimitError, "force_limit"),
+        (InsertionFailed, "insertion"),
+        (GraspLostError, "grasp_lost"),
+        (DeviceTimeoutError, "device_timeout"),
+        (DeviceError, "device"),
+        (EstimationError, "estimation"),
+        (PluginError, "plugin"),
+        (CellError, "cell"),
+    ):
+        if isinstance(exc, cls):
+            return kind
+    return "unexpected"
+
+
 def mermaid_diagram() -> str:
     """The state diagram in mermaid syntax (what the README shows)."""
     lines = ["stateDiagram-v2", "    [*] --> idle"]
@@ -113,6 +152,7 @@ class CycleRecord:
     insertion: InsertionResult | None = None
     retouches: int = 0
     estimate_wall_s: float = 0.0
+    failure_kind: str = ""
 
 
 class Cycle:
@@ -124,12 +164,12 @@ class Cycle:
         cell: CellConfig,
         plugins: Plugins,
         world: Any = None,
-        estop_requested=lambda: False,
+        estop: EStop | None = None,
     ):
         self.recipe, self.cell, self.p, self.world = recipe, cell, plugins, world
         self.frames = cell.frames
         self.record = CycleRecord()
-        self._estop = estop_requested
+        self.estop = estop if estop is not None else EStop()
         self._t0 = time.perf_counter()
         self.machine = Machine(
             model=self,
@@ -297,18 +337,22 @@ class Cycle:
         for w in result.trace:
             self.p.logger.wrench(w)
         limit = self.recipe.process.force_limit_n
+        if result.stopped_by_estop:
+            req = self.estop.requests[-1] if self.estop.requests else None
+            raise EmergencyStop(f"stiffness_insert: {result.cause}", request=req)
         if not result.success:
             over = (
                 f", Fz {result.max_force_n:.1f} N > limit {limit:.1f} N"
                 if result.max_force_n > limit and "limit" not in result.cause
                 else ""
             )
-            raise CellError(
+            error = ForceLimitError if (over or "limit" in result.cause) else InsertionFailed
+            raise error(
                 f"stiffness_insert: {result.cause}{over} (depth reached "
                 f"{result.depth_reached_mm:.2f} mm)"
             )
         if result.max_force_n > limit:
-            raise CellError(
+            raise ForceLimitError(
                 f"stiffness_insert: force limit breached, Fz {result.max_force_n:.1f} N > "
                 f"{limit:.0f} N"
             )
@@ -316,17 +360,56 @@ class Cycle:
         self._retract()
         self._log_pose()
 
-    def _safe(self) -> None:
-        """Stop, retract, release; each step is tried even if an earlier one fails."""
-        for label, action in (
-            ("stop", self.p.robot.stop),
-            ("retract", self._retract),
-            ("release", self.p.robot.release),
-        ):
+    def _safe(self, kind: str, detail: str, detected_wall_s: float) -> None:
+        """Stop, retract, release; each step is tried even if an earlier one fails. The time
+        from detection (an e-stop: its request) to the robot's stop is logged on
+        ``/cell/safe``. A new e-stop request during the retract forces the stop: the arm
+        holds where it is and the part stays in the gripper."""
+        estop_kind = kind in ("emergency_stop", "controlled_stop")
+        self.estop.begin_safe()
+        sim0 = self.now() if self.world is not None else None
+        try:
+            self.p.robot.stop()
+        except Exception as exc:  # the safe state must not raise
+            self.p.logger.event(self.now(), "error", f"safe: stop failed: {exc}")
+        stopped_wall, stopped_sim = time.monotonic(), (
+            self.now() if self.world is not None else None
+        )
+        period_s = float(getattr(self.p.robot, "control_period_s", 0.0) or 0.0)
+        if estop_kind and self.estop.first is not None:
+            lat = self.estop.latency(stopped_wall, stopped_sim)
+            req = self.estop.requests[-1]
+            source = req.source
+        else:
+            lat = {"wall_s": stopped_wall - detected_wall_s}
+            if sim0 is not None and stopped_sim is not None:
+                lat["sim_s"] = stopped_sim - sim0
+            source = "cycle"
+        forced = False
+        for label, action in (("retract", self._retract), ("release", self.p.robot.release)):
+            if forced:
+                break
             try:
                 action()
+            except EmergencyStop as exc:  # a second request: hold here, keep the part
+                forced = True
+                self.p.logger.event(
+                    self.now(), "error", f"safe: {label} interrupted, stop forced: {exc}"
+                )
             except Exception as exc:  # the safe state must not raise
                 self.p.logger.event(self.now(), "error", f"safe: {label} failed: {exc}")
+        record = {
+            "kind": kind,
+            "state": self.record.failed_state,
+            "source": source,
+            "detail": detail,
+            "stop_latency_wall_ms": 1000.0 * lat["wall_s"],
+            "control_period_ms": 1000.0 * period_s,
+            "forced": forced,
+        }
+        if "sim_s" in lat:
+            record["stop_latency_sim_ms"] = 1000.0 * lat["sim_s"]
+        self.p.logger.data(self.now(), "/cell/safe", record)
 
     def _retract(self) -> None:
         """Straight up to the safe height, where the end effector is."""
@@ -347,11 +430,11 @@ class Cycle:
         try:
             self.start()
             while self.state in steps:
-                if self._estop():
-                    raise EmergencyStop(f"{self.state}: emergency stop requested")
+                self.estop.check(self.state)
                 action, trigger = steps[self.state]
                 wall0, sim0 = time.perf_counter(), self.now()
                 result = action()
+                self.estop.check(self.state)  # a request that came while nothing moved
                 spent = max(time.perf_counter() - wall0, self.now() - sim0)
                 if spent > self.cell.state_timeout_s:
                     raise CycleTimeout(
@@ -360,8 +443,16 @@ class Cycle:
                     )
                 self.trigger(trigger or result)
         except Exception as exc:  # every failure ends in the safe state, cause logged
-            self._enter_safe(exc)
+            self._enter_safe(exc, time.monotonic())
             return self.record
+        if self.estop.pending:  # after the part was inserted and the arm retracted
+            req = self.estop.requests[-1]
+            self.p.logger.event(
+                self.now(),
+                "warning",
+                f"stop requested ({req.source}: {req.reason}) after the part was inserted; "
+                "the arm is at the safe height",
+            )
         self.record.outcome = "success"
         self.record.cause = "inserted"
         self.p.logger.outcome(
@@ -369,9 +460,10 @@ class Cycle:
         )
         return self.record
 
-    def _enter_safe(self, exc: Exception) -> None:
+    def _enter_safe(self, exc: Exception, detected_wall_s: float) -> None:
         r = self.record
         r.failed_state = self.state
+        r.failure_kind = failure_kind(exc)
         cause = (
             str(exc) if isinstance(exc, CellError) else f"{self.state}: {type(exc).__name__}: {exc}"
         )
@@ -381,7 +473,7 @@ class Cycle:
         self.p.logger.event(self.now(), "error", cause)
         if self.state in ("idle", *WORK_STATES):
             self.fault()
-        self._safe()
+        self._safe(r.failure_kind, cause, detected_wall_s)
         self.secured()
         r.outcome = "failed"
         self.p.logger.outcome(
@@ -391,5 +483,6 @@ class Cycle:
                 "cause": cause,
                 "final_state": self.state,
                 "failed_state": r.failed_state,
+                "failure_kind": r.failure_kind,
             },
         )

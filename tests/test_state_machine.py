@@ -130,17 +130,22 @@ def test_the_background_is_handed_to_the_estimator_when_captured_before_the_touc
     assert calls[0][1] is calls[-1][1]  # the very background frame the estimate is given
 
 
-def test_emergency_stop_ends_safe(tmp_path):
-    calls = {"n": 0}
+def test_emergency_stop_requested_before_a_state_ends_safe_there(tmp_path, monkeypatch):
+    import cell.sequence as seq
 
-    def estop():
-        calls["n"] += 1
-        return calls["n"] > 3  # during the fourth state
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    original = seq.Cycle._log_transition
 
-    runner = Runner(
-        CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path, estop_requested=estop
-    )
-    assert_safe_ending(runner.run_cycle(0), "estimate", "emergency stop")
+    def hook(self, event):
+        original(self, event)
+        if self.state == "estimate":
+            runner.estop.request("test", "operator e-stop")
+
+    monkeypatch.setattr(seq.Cycle, "_log_transition", hook)
+    result = runner.run_cycle(0)
+    assert_safe_ending(result, "estimate", "operator e-stop (test)")
+    assert runner.last_record.failure_kind == "emergency_stop"
+    assert list(runner.run(3)) == []  # no cycle starts once a stop was requested
 
 
 def test_state_timeout_ends_safe(tmp_path):

@@ -233,7 +233,7 @@ class McapRunLogger(RunLogger):
         )
 
     def data(self, stamp_s: float, topic: str, obj: dict[str, Any]) -> None:
-        if topic not in ("/cell/frames", "/sim/truth"):
+        if topic not in ("/cell/frames", "/sim/truth", "/cell/safe"):
             raise LogError(f"no JSON channel {topic!r} in the run log schema")
         self._json(topic, stamp_s, obj)
 

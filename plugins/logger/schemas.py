@@ -94,6 +94,23 @@ TACTILE_INFO_SCHEMA = {
     },
 }
 
+SAFE_SCHEMA = {
+    "title": "touch2insert.SafeStop",
+    "type": "object",
+    "description": "how the cycle reached the safe state: the failure's kind and source, and "
+    "the time from detection (or the e-stop request) to the robot's stop, on each clock",
+    "properties": {
+        "kind": {"type": "string"},
+        "state": {"type": "string"},
+        "source": {"type": "string"},
+        "detail": {"type": "string"},
+        "stop_latency_wall_ms": {"type": "number"},
+        "stop_latency_sim_ms": {"type": "number"},
+        "control_period_ms": {"type": "number"},
+        "forced": {"type": "boolean"},
+    },
+}
+
 #: topic → (schema name or JSON schema dict)
 TOPICS = {
     "/cell/state": STATE_SCHEMA,
@@ -102,6 +119,7 @@ TOPICS = {
     "/robot/wrench": WRENCH_SCHEMA,
     "/cell/frames": FRAMES_SCHEMA,
     "/sim/truth": SIM_TRUTH_SCHEMA,
+    "/cell/safe": SAFE_SCHEMA,
     "/tactile/info": TACTILE_INFO_SCHEMA,
     "/cell/log": "foxglove.Log",
     "/tactile/peg": "foxglove.RawImage",

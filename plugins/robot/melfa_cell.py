@@ -88,6 +88,7 @@ class MelfaCellRobot(Robot):
                 raise DeviceError(f"melfa robot: params.{key} is required")
         ins = dict(params.get("insertion", {}))
         check_params("melfa robot insertion", ins, INSERTION_PARAMS, DeviceError)
+        self.context = context
         self.controller = str(params.get("controller", "CR800"))
         self.arm = MelfaRealtime(
             str(params["host"]),
@@ -96,6 +97,7 @@ class MelfaCellRobot(Robot):
             max_lost=int(params.get("max_lost_packets", 100)),
         )
         self.cycle_s = CYCLE_S[self.controller]
+        self.control_period_s = self.cycle_s
         g = dict(params["gripper"])
         self.gripper = RobotiqGripper(
             str(g["port"]), int(g.get("slave", 9)), float(g.get("timeout_s", 0.1))
@@ -266,6 +268,9 @@ class MelfaCellRobot(Robot):
         tick = time.monotonic()
         i = 0
         while True:
+            if self.context.estop.pending:  # hold where the arm is, within this cycle
+                self.stop()
+                self.context.estop.check("melfa arm: motion stopped")
             i = min(i + 1, steps)
             self._exchange(start + delta * (i / steps))
             self._poll_gripper()
@@ -327,12 +332,17 @@ class MelfaCellRobot(Robot):
         best_depth, best_t = -math.inf, t0
         max_force = 0.0
 
-        def result(success: bool, cause: str, depth: float) -> InsertionResult:
+        def result(success: bool, cause: str, depth: float, estop=False) -> InsertionResult:
             self.stop()
             detail = {"stroke_mm": stroke, "push_force_n": f_push, "samples": len(trace)}
-            return InsertionResult(success, cause, depth, max_force, trace, detail)
+            return InsertionResult(success, cause, depth, max_force, trace, detail, estop)
 
         while True:
+            if self.context.estop.pending:
+                req = self.context.estop.requests[-1]
+                depth = -(self._pose[2] - self.surface_z_mm)
+                cause = f"emergency stop at {depth:.2f} mm: {req.reason} ({req.source})"
+                return result(False, cause, depth, estop=True)
             w = self.wrench()
             self._poll_gripper()
             now = time.monotonic()

@@ -10,6 +10,7 @@ object, and reports a lost grasp. Stiffness insertion runs the quasi-static cont
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ PARAMS = {
     "tilt_stiffness_nmm_per_rad",
     "compliance_center_mm",
     "grasp_tolerance_mm",
+    "real_time",
 }
 
 
@@ -41,6 +43,11 @@ class SimRobot(Robot):
         self.recipe = context.recipe
         self.repeatability_mm = float(params.get("repeatability_mm", 0.02))
         self.rate_hz = float(params.get("wrench_rate_hz", 250.0))
+        if not (math.isfinite(self.rate_hz) and 1.0 <= self.rate_hz <= 10_000.0):
+            raise DeviceError(f"sim robot: wrench_rate_hz must be 1..10000, got {self.rate_hz}")
+        self.control_period_s = 1.0 / self.rate_hz
+        #: pace simulated motion against the wall clock (e-stop drills with real signals)
+        self.real_time = bool(params.get("real_time", False))
         self.speed_mm_s = float(params.get("speed_mm_s", 250.0))
         self.grasp_tolerance_mm = float(params.get("grasp_tolerance_mm", 1.0))
         self.contact = self.contact_params(params)
@@ -65,12 +72,36 @@ class SimRobot(Robot):
             "repeatability_mm": self.repeatability_mm,
         }
 
+    def _pace(self, wall0: float, sim0: float) -> None:
+        """With ``real_time``, sleep until the wall clock has caught up with the simulation."""
+        if self.real_time:
+            ahead = (self.world.clock_s - sim0) - (time.monotonic() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+
     def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
+        """Travel in control periods (the e-stop is polled after each), then settle 0.2 s."""
         self._check_fault()
-        start = self.world.T_w_ee
+        start, z0 = self.world.T_w_ee, self.world.z_ee_mm
         dist = math.hypot(T_w_ee.x_mm - start.x_mm, T_w_ee.y_mm - start.y_mm)
-        dist += abs(z_mm - self.world.z_ee_mm)
-        self.world.advance(0.2 + dist / self.speed_mm_s)
+        dist += abs(z_mm - z0)
+        travel_s = dist / self.speed_mm_s
+        steps = max(1, math.ceil(travel_s / self.control_period_s))
+        turn = (T_w_ee.theta_deg - start.theta_deg + 180.0) % 360.0 - 180.0
+        wall0, sim0 = time.monotonic(), self.world.clock_s
+        for i in range(1, steps + 1):
+            if self.context.estop.pending:
+                f = (i - 1) / steps  # the arm holds where the last period left it
+                self.world.T_w_ee = SE2(
+                    start.x_mm + f * (T_w_ee.x_mm - start.x_mm),
+                    start.y_mm + f * (T_w_ee.y_mm - start.y_mm),
+                    start.theta_deg + f * turn,
+                )
+                self.world.z_ee_mm = z0 + f * (z_mm - z0)
+                self.context.estop.check("sim robot: motion stopped")
+            self.world.advance(travel_s / steps)
+            self._pace(wall0, sim0)
+        self.world.advance(0.2)
         r = self.repeatability_mm
         noise = self.rng.uniform(-r, r, size=2)
         reached = SE2(T_w_ee.x_mm + noise[0], T_w_ee.y_mm + noise[1], T_w_ee.theta_deg)
@@ -131,17 +162,31 @@ class SimRobot(Robot):
         T_w_p = self.world.T_w_ee @ self.world.peg_in_gripper
         T_h_p = self.world.T_w_hole.inverse() @ T_w_p
         outcome = simulate_insertion(recipe, T_h_p, self.contact)
-        trace = []
-        dt = 1.0 / self.rate_hz
+        trace: list[Wrench] = []
+        dt = self.control_period_s
         speed = 5.0  # mm/s during insertion
-        t = self.world.clock_s
+        wall0 = time.monotonic()
+        t = sim0 = self.world.clock_s
         prev_depth = 0.0
+        direction = math.atan2(-T_h_p.y_mm, -T_h_p.x_mm)
         for depth, fz, flat in outcome.profile:
+            if self.context.estop.pending:  # stop here: this period's sample is not reached
+                req = self.context.estop.requests[-1]
+                self._wrench = trace[-1] if trace else self._wrench
+                return InsertionResult(
+                    False,
+                    f"emergency stop at {prev_depth:.2f} mm: {req.reason} ({req.source})",
+                    prev_depth,
+                    max((w.fz for w in trace), default=0.0),
+                    trace,
+                    dict(outcome.detail),
+                    stopped_by_estop=True,
+                )
             t += max(dt, (depth - prev_depth) / speed)
             prev_depth = depth
-            direction = math.atan2(-T_h_p.y_mm, -T_h_p.x_mm)
             trace.append(Wrench(t, flat * math.cos(direction), flat * math.sin(direction), fz))
-        self.world.clock_s = t
+            self.world.clock_s = t
+            self._pace(wall0, sim0)
         if trace:
             self._wrench = trace[-1]
         return InsertionResult(
