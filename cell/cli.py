@@ -730,17 +730,42 @@ def logs_verify(log_dir: Path = typer.Option(Path("logs"), help="log folder")) -
 
 @logs_app.command("repair")
 def logs_repair(
-    logs: list[Path] = typer.Argument(..., help="interrupted logs (*.mcap.part)"),
+    logs: list[Path] = typer.Argument(
+        None, help="interrupted logs (*.mcap.part), or finished logs the index does not list"
+    ),
+    index: bool = typer.Option(
+        False, "--index", help="rewrite the folder's damaged index (--log-dir)"
+    ),
+    log_dir: Path = typer.Option(Path("logs"), help="log folder, for --index"),
 ) -> None:
-    """Rewrite interrupted logs into fully indexed files and add them to the index."""
+    """Rewrite interrupted logs into fully indexed files; index finished logs the index misses;
+    with --index, rewrite a damaged index keeping every valid line (the others are set aside
+    in index.rejected.jsonl). Exit 2 if anything could not be repaired."""
     from cell import logindex
     from cell.audit import audit_log
     from cell.errors import LogError
     from cell.logrepair import repair
 
+    if not logs and not index:
+        _fail("name logs to repair, or --index to repair a folder's index")
     bad = 0
-    for p in logs:
+    if index:
+        if not log_dir.is_dir():
+            _fail(f"{log_dir}: no such log folder")
+        rep = logindex.repair(log_dir)
+        for line in rep.rejected:
+            err.print(f"set aside {line}", highlight=False, markup=False)
+        out.print(
+            f"index of {log_dir}: {rep.kept} line(s) kept, {len(rep.rejected)} set aside in "
+            f"{logindex.REJECTED_NAME}, {len(rep.indexed)} unindexed log(s) added",
+            highlight=False,
+        )
+    for p in logs or []:
         try:
+            if p.name.endswith(".mcap") and p.is_file() and logindex.entry_for(p) is None:
+                logindex.append(p.parent, logindex.entry_from_log(p))
+                out.print(f"indexed {p} (a finished log the index did not list)", highlight=False)
+                continue
             before = audit_log(p)
             fixed, torn = repair(p)
         except LogError as exc:

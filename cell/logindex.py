@@ -1,11 +1,16 @@
-"""The tamper-evident log index: ``<log_dir>/index.jsonl``, append-only, hash-chained.
+"""The tamper-evident log index: ``<log_dir>/index.jsonl``, append-only, hash-chained, signed.
 
 Each line is one finished cycle: run id, start and end (UTC, ISO 8601), recipe name and hash,
-outcome and cause, file name, SHA-256 of the finished file, ``prev`` (the previous line's
-``hash``, 64 zeros for the first) and ``hash`` (SHA-256 of the line's canonical JSON without
-``hash``). Editing, deleting, inserting or reordering lines breaks the chain; editing,
-deleting or adding a log file breaks its SHA-256 or its listing. Appends take an exclusive
-lock and are fsynced.
+outcome and cause, file name, SHA-256 of the finished file, ``seq`` (1, 2, ...), ``prev`` (the
+previous line's ``hash``, 64 zeros for the first), ``hash`` (SHA-256 of the line's canonical
+JSON without ``hash`` and ``mac``) and ``mac`` (HMAC-SHA256 of ``hash`` under the cell's
+signing key). Editing, deleting, inserting or reordering lines breaks the chain; a re-chained
+forgery lacks the key. The key and the folder's *anchor* (its last ``seq`` and ``hash``, also
+signed) live outside the log folder (:mod:`cell.logkey`), so deleting the last lines with
+their logs is caught too. Appends take an exclusive lock and are fsynced; an append after a
+torn or damaged last line terminates it and chains on from the last valid line, so a damaged
+index never stops the cell. :func:`repair` rewrites a damaged index, keeping every valid line
+and setting the others aside in ``index.rejected.jsonl``.
 """
 
 from __future__ import annotations
@@ -18,10 +23,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cell import logkey
 from cell.errors import LogError
 
 INDEX_NAME = "index.jsonl"
+REJECTED_NAME = "index.rejected.jsonl"
 GENESIS = "0" * 64
+#: fields every index line has, all strings but ``seq``
+FIELDS = ("run_id", "file", "sha256", "outcome", "prev", "hash")
 
 
 def file_sha256(path: Path) -> str:
@@ -33,60 +42,93 @@ def file_sha256(path: Path) -> str:
 
 
 def line_hash(entry: dict[str, Any]) -> str:
-    body = {k: v for k, v in entry.items() if k != "hash"}
+    body = {k: v for k, v in entry.items() if k not in ("hash", "mac")}
     return hashlib.sha256(
         json.dumps(body, sort_keys=True, separators=(",", ":")).encode()
     ).hexdigest()
 
 
-def _last_hash(f) -> str:
+def damage(raw: bytes) -> tuple[dict[str, Any] | None, str]:
+    """Parse one index line: (entry, "") if it is whole and well-formed, else (None, why)."""
+    try:
+        entry = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        return None, "not valid JSON (edited or torn)"
+    if not isinstance(entry, dict):
+        return None, f"not an index entry (a JSON {type(entry).__name__})"
+    missing = [k for k in FIELDS if not isinstance(entry.get(k), str)]
+    if missing:
+        return None, f"not an index entry (no {', '.join(missing)})"
+    if not isinstance(entry.get("seq", 0), int) or isinstance(entry.get("seq"), bool):
+        return None, "not an index entry (seq is not an integer)"
+    name = entry["file"]
+    if not name or "/" in name or "\\" in name or name in (".", ".."):
+        return None, f"file {name!r} is not a log file name in this folder"
+    return entry, ""
+
+
+def _last_valid(f) -> dict[str, Any] | None:
+    """The last well-formed line in the file's tail (64 kB), or None."""
     f.seek(0, os.SEEK_END)
     size = f.tell()
-    if size == 0:
-        return GENESIS
     f.seek(max(0, size - 65536))
-    tail = f.read().splitlines()
-    for raw in reversed(tail):
-        if raw.strip():
-            try:
-                return json.loads(raw)["hash"]
-            except (ValueError, KeyError) as exc:
-                raise LogError(
-                    f"index's last line is damaged ({exc}); run `cell logs verify`"
-                ) from exc
-    return GENESIS
+    for raw in reversed(f.read().split(b"\n")):
+        entry, _ = damage(raw) if raw.strip() else (None, "")
+        if entry is not None:
+            return entry
+    return None
 
 
 def append(log_dir: Path, entry: dict[str, Any]) -> dict[str, Any]:
-    """Append one entry (without ``prev``/``hash``) to the index; returns the written line."""
+    """Append one entry (without ``seq``/``prev``/``hash``/``mac``); returns the written line.
+
+    A torn last line is terminated first (``verify`` reports it, ``repair`` sets it aside);
+    the new line chains on from the last valid one, or from the folder's anchor."""
     log_dir.mkdir(parents=True, exist_ok=True)
     path = log_dir / INDEX_NAME
     with open(path, "a+b") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
         try:
-            line = dict(entry, prev=_last_hash(f))
+            f.seek(0, os.SEEK_END)
+            if f.tell():
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":
+                    f.write(b"\n")
+            last = _last_valid(f)
+            try:
+                anchor = logkey.read_anchor(log_dir)
+            except LogError:  # verify reports a tampered anchor; the run goes on
+                anchor = None
+            if last is not None:
+                seq, prev = int(last.get("seq", 0)), last["hash"]
+            elif anchor is not None:
+                seq, prev = anchor
+            else:
+                seq, prev = 0, GENESIS
+            line = dict(entry, seq=seq + 1, prev=prev)
             line["hash"] = line_hash(line)
+            line["mac"] = logkey.sign(line["hash"])
             f.seek(0, os.SEEK_END)
             f.write((json.dumps(line, sort_keys=True) + "\n").encode())
             f.flush()
             os.fsync(f.fileno())
+            logkey.write_anchor(log_dir, line["seq"], line["hash"])
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
     return line
 
 
 def read(log_dir: Path) -> list[dict[str, Any]]:
-    """The index's entries; lines that do not parse are skipped (``verify`` reports them)."""
+    """The index's well-formed entries; other lines are skipped (``verify`` reports them)."""
     path = log_dir / INDEX_NAME
-    if not path.exists():
+    if not path.is_file():
         return []
     out = []
     with open(path, "rb") as f:
         for raw in f:
-            try:
-                out.append(json.loads(raw))
-            except ValueError:
-                continue
+            entry, _ = damage(raw)
+            if entry is not None:
+                out.append(entry)
     return out
 
 
@@ -101,53 +143,65 @@ class Problem:
         return f"{self.where}: {self.what}"
 
 
-def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
-    """Check the hash chain, every listed file's SHA-256, and unlisted log files."""
-    path = log_dir / INDEX_NAME
-    problems: list[Problem] = []
-    prev = GENESIS
-    listed = set()
+def _lines(path: Path, problems: list[Problem]) -> list[bytes]:
     if not path.exists():
         problems.append(Problem(str(path), "no index"))
-    with open(path, "rb") if path.exists() else open(os.devnull, "rb") as f:
-        lines = f.read().split(b"\n")
+        return []
+    if not path.is_file():
+        problems.append(Problem(str(path), "not a file"))
+        return []
+    lines = path.read_bytes().split(b"\n")
     if lines and lines[-1] == b"":
         lines.pop()
     elif lines:
         problems.append(Problem(f"{INDEX_NAME} line {len(lines)}", "torn last line (no newline)"))
-    for no, raw in enumerate(lines, 1):
+    return lines
+
+
+def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
+    """Check the chain, every line's signature, the anchor (truncation), every listed file's
+    SHA-256, and unlisted log files."""
+    path = log_dir / INDEX_NAME
+    problems: list[Problem] = []
+    prev: str | None = GENESIS
+    seq = 0
+    listed = set()
+    for no, raw in enumerate(_lines(path, problems), 1):
         where = f"{INDEX_NAME} line {no}"
-        try:
-            entry = json.loads(raw)
-        except ValueError:
-            problems.append(Problem(where, "not valid JSON (edited or torn)"))
+        entry, why = damage(raw)
+        if entry is None:
+            problems.append(Problem(where, why))
             prev = None
             continue
-        if entry.get("hash") != line_hash(entry):
+        if entry["hash"] != line_hash(entry):
             problems.append(
-                Problem(
-                    where,
-                    f"edited (run {entry.get('run_id', '?')}: hash does not match its content)",
-                )
+                Problem(where, f"edited (run {entry['run_id']}: hash does not match its content)")
             )
-        if prev is not None and entry.get("prev") != prev:
+        elif not logkey.verify(entry["hash"], entry.get("mac")):
+            problems.append(
+                Problem(where, f"not signed by this cell's key (run {entry['run_id']}: forged?)")
+            )
+        if prev is not None and entry["prev"] != prev:
             problems.append(
                 Problem(where, "chain broken: a line before it was deleted, inserted or reordered")
             )
-        prev = entry.get("hash")
-        name = entry.get("file", "")
+        prev, seq = entry["hash"], int(entry.get("seq", seq + 1))
+        name = entry["file"]
         listed.add(name)
         if check_files:
             f_path = log_dir / name
-            if not f_path.exists():
+            if not f_path.is_file():
                 problems.append(Problem(where, f"log {name} is missing (deleted)"))
-            elif file_sha256(f_path) != entry.get("sha256"):
+            elif file_sha256(f_path) != entry["sha256"]:
                 problems.append(Problem(where, f"log {name} was modified (SHA-256 differs)"))
+    problems += _check_anchor(log_dir, seq, prev)
     for f_path in sorted(log_dir.glob("*.mcap")):
         if f_path.name not in listed:
             problems.append(
                 Problem(
-                    f_path.name, "log file not in the index (added, or its index line was removed)"
+                    f_path.name,
+                    "log file not in the index (added, its index line was removed, or the "
+                    "writer stopped before indexing it: `cell logs repair` indexes it)",
                 )
             )
     for f_path in sorted(log_dir.glob("*.mcap.part")):
@@ -157,9 +211,107 @@ def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
     return problems
 
 
+def _check_anchor(log_dir: Path, seq: int, last_hash: str | None) -> list[Problem]:
+    try:
+        anchor = logkey.read_anchor(log_dir)
+    except LogError as exc:
+        return [Problem("anchor", str(exc))]
+    if anchor is None:
+        return (
+            [Problem("anchor", f"no signed anchor for this folder in {logkey.key_dir()}")]
+            if seq
+            else []
+        )
+    a_seq, a_hash = anchor
+    if a_seq > seq:
+        return [Problem(INDEX_NAME, f"truncated: {a_seq - seq} line(s) missing at the end")]
+    if a_seq == seq and last_hash is not None and a_hash != last_hash:
+        return [Problem(INDEX_NAME, "last line differs from the signed anchor (replaced)")]
+    if a_seq < seq:
+        return [Problem(INDEX_NAME, f"{seq - a_seq} line(s) past the signed anchor (added)")]
+    return []
+
+
 def entry_for(path: Path) -> dict[str, Any] | None:
     """The index entry of a log file, if its folder has an index that lists it."""
     for entry in read(path.parent):
         if entry.get("file") == path.name:
             return entry
     return None
+
+
+def entry_from_log(path: Path) -> dict[str, Any]:
+    """An index entry for a complete log file, from its own metadata and outcome (for a log
+    whose writer stopped between the rename and the index line)."""
+    from cell.logread import read_log
+
+    log = read_log(path, topics=["/cell/outcome"], with_attachments=False)
+    run = log.run()
+    outcomes = [m.json() for m in log.topic("/cell/outcome")]
+    last = outcomes[-1] if outcomes and isinstance(outcomes[-1], dict) else {}
+    return {
+        "run_id": str(run.get("run_id", path.name.removesuffix(".mcap"))),
+        "start": "",
+        "end": "",
+        "recipe": str(run.get("recipe", "")),
+        "recipe_hash": str(run.get("recipe_hash", "")),
+        "outcome": str(last.get("outcome", "interrupted")),
+        "cause": str(last.get("cause", "no outcome logged")),
+        "file": path.name,
+        "sha256": file_sha256(path),
+    }
+
+
+@dataclass
+class RepairReport:
+    kept: int
+    rejected: list[str]
+    indexed: list[str]
+
+
+def repair(log_dir: Path) -> RepairReport:
+    """Rewrite a damaged index: keep every valid line (re-chained and re-signed, in order), set
+    the others aside in ``index.rejected.jsonl`` with their line number and why, and index
+    complete logs no line lists. The new index replaces the old one atomically."""
+    path = log_dir / INDEX_NAME
+    problems: list[Problem] = []
+    kept: list[dict[str, Any]] = []
+    rejected: list[str] = []
+    for no, raw in enumerate(_lines(path, []) if path.exists() else [], 1):
+        entry, why = damage(raw)
+        if entry is not None and entry["hash"] != line_hash(entry):
+            entry, why = None, "edited (hash does not match its content)"
+        if entry is not None and not logkey.verify(entry["hash"], entry.get("mac")):
+            entry, why = None, "not signed by this cell's key"
+        if entry is None:
+            if raw.strip():
+                rejected.append(f"line {no}: {why}")
+                rec = {"line": no, "why": why, "raw": raw.decode("utf-8", "replace")}
+                with open(log_dir / REJECTED_NAME, "a") as f:
+                    f.write(json.dumps(rec) + "\n")
+            continue
+        kept.append({k: v for k, v in entry.items() if k not in ("seq", "prev", "hash", "mac")})
+    listed = {e["file"] for e in kept}
+    indexed = []
+    for f_path in sorted(log_dir.glob("*.mcap")):
+        if f_path.name not in listed:
+            try:
+                kept.append(entry_from_log(f_path))
+                indexed.append(f_path.name)
+            except LogError as exc:
+                problems.append(Problem(f_path.name, str(exc)))
+    tmp = path.with_name(INDEX_NAME + ".tmp")
+    prev, lines = GENESIS, []
+    for seq, entry in enumerate(kept, 1):
+        line = dict(entry, seq=seq, prev=prev)
+        line["hash"] = line_hash(line)
+        line["mac"] = logkey.sign(line["hash"])
+        lines.append(json.dumps(line, sort_keys=True) + "\n")
+        prev = line["hash"]
+    with open(tmp, "w") as f:
+        f.writelines(lines)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    logkey.write_anchor(log_dir, len(kept), prev)
+    return RepairReport(len(kept) - len(indexed), rejected, indexed)

@@ -17,6 +17,14 @@ def _category(cause: str) -> str:
     return f"{state}: {' '.join(words[:4])}" if rest else cause
 
 
+def _time(text: object) -> datetime | None:
+    """An index line's ISO 8601 time, None when it is empty or not a time (a damaged line)."""
+    try:
+        return datetime.fromisoformat(text) if isinstance(text, str) and text else None
+    except ValueError:
+        return None
+
+
 def select(
     log_dir: Path, failed: bool = False, recipe: str | None = None, since: str | None = None
 ) -> list[dict[str, Any]]:
@@ -30,7 +38,7 @@ def select(
         cutoff = datetime.fromisoformat(since)
         if cutoff.tzinfo is None:
             cutoff = cutoff.replace(tzinfo=datetime.now().astimezone().tzinfo)
-        rows = [r for r in rows if r.get("start") and datetime.fromisoformat(r["start"]) >= cutoff]
+        rows = [r for r in rows if (t := _time(r.get("start"))) is not None and t >= cutoff]
     return rows
 
 
@@ -43,11 +51,13 @@ def stats(log_dir: Path) -> dict[str, dict[str, Any]]:
         if r.get("outcome") == "success":
             s["ok"] += 1
         else:
-            c = _category(r.get("cause", ""))
+            c = _category(str(r.get("cause", "")))
             s["causes"][c] = s["causes"].get(c, 0) + 1
-        if r.get("start") and r.get("end"):
-            dt = datetime.fromisoformat(r["end"]) - datetime.fromisoformat(r["start"])
-            s["cycle"].append(dt.total_seconds())
+        start, end = _time(r.get("start")), _time(r.get("end"))
+        if start is not None and end is not None and (start.tzinfo is None) == (
+            end.tzinfo is None
+        ):
+            s["cycle"].append((end - start).total_seconds())
     for s in out.values():
         s["success_rate"] = s["ok"] / s["runs"]
         s["median_cycle_s"] = statistics.median(s["cycle"]) if s["cycle"] else float("nan")

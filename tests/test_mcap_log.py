@@ -43,12 +43,13 @@ def read_all(path):
 def test_cycle_log_has_every_topic_with_decoded_content(successful_cycle):
     assert successful_cycle.outcome == "success", successful_cycle.cause
     summary, msgs, attachments, metadata = read_all(successful_cycle.log)
-    assert set(msgs) == set(TOPICS), set(TOPICS) ^ set(msgs)
+    # a successful cycle never reaches the safe state, so it writes no /cell/safe record
+    assert set(msgs) == set(TOPICS) - {"/cell/safe"}, set(TOPICS) ^ set(msgs)
     assert summary.statistics.chunk_count >= len(sum(msgs.values(), []))
     assert all(c.compression == "zstd" for c in summary.chunk_indexes)
     for topic, schema in TOPICS.items():
         name = schema if isinstance(schema, str) else schema["title"]
-        assert {s for s, _ in msgs[topic]} == {name}
+        assert {s for s, _ in msgs.get(topic, [(name, None)])} == {name}
 
     states = [m["dest"] for _, m in msgs["/cell/state"]]
     assert states == [
