@@ -12,6 +12,7 @@ from typing import Any
 
 import yaml
 
+from cell.errors import LogError
 from cell.logread import RunLog, read_log
 
 TIMELINE_TOPICS = ["/cell/state", "/cell/estimate", "/cell/outcome", "/robot/wrench"]
@@ -104,8 +105,19 @@ def cause_sentence(a: Audit) -> str:
 
 
 def audit_log(path: str | Path) -> Audit:
-    """Audit one run log; raises :class:`cell.errors.LogError` if it cannot be read."""
+    """Audit one run log; raises :class:`cell.errors.LogError` if it cannot be read, or if a
+    record in it is not what the cell writes."""
     log = read_log(path, topics=TIMELINE_TOPICS)
+    try:
+        return _audit(path, log)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise LogError(
+            f"{path}: damaged run log (a record is not what the cell writes: "
+            f"{type(exc).__name__}: {exc})"
+        ) from exc
+
+
+def _audit(path: str | Path, log: RunLog) -> Audit:
     run = log.run()
     limits = _recipe_limits(log)
     states: list[StateSpan] = []

@@ -861,8 +861,31 @@ def replay(
     raise typer.Exit(2 if bad else 0)
 
 
-def main() -> None:  # pragma: no cover
-    app()
+#: exit code of an internal error (a bug, not a failed cycle or bad input)
+CRASH_EXIT = 3
+
+
+def main() -> None:
+    """The ``cell`` command: any error the code did not expect is one line and exit 3, never a
+    traceback that reads like a failed cycle (exit 1) or bad input (exit 2)."""
+    try:
+        app(standalone_mode=True)
+    except (SystemExit, KeyboardInterrupt):
+        raise
+    except RecursionError:
+        err.print("[bold red]error:[/] input nested too deeply to process", highlight=False)
+        sys.exit(2)
+    except Exception as exc:  # noqa: BLE001 - the last line of defence, reported as such
+        where = exc.__traceback__
+        while where is not None and where.tb_next is not None:
+            where = where.tb_next
+        loc = f" at {where.tb_frame.f_code.co_filename}:{where.tb_lineno}" if where else ""
+        err.print(
+            f"[bold red]internal error:[/] {type(exc).__name__}: {str(exc)[:300]}{loc} "
+            "(a bug: please report it with the command)",
+            highlight=False,
+        )
+        sys.exit(CRASH_EXIT)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -82,23 +82,40 @@ def _has_footer(path: Path) -> bool:
         return f.read() == MAGIC
 
 
-def _check_data_crc(path: Path) -> None:
-    """Compare the data section's CRC-32 with the one in its DataEnd record.
+def _check_crcs(path: Path) -> None:
+    """Check the footer's summary CRC and the data section's CRC (in its DataEnd record), and
+    that the footer's offsets point inside the file.
 
-    This reads raw bytes only (no decompression), so flipped bytes anywhere in the data
-    section, image chunks included, are caught even when only a timeline is wanted.
+    This reads raw bytes only (no decompression), so flipped bytes anywhere, image chunks and
+    the summary included, are caught even when only a timeline is wanted.
     """
     with open(path, "rb") as f:
         data = f.read()
     footer = len(data) - len(MAGIC) - 29
-    if footer < len(MAGIC) or data[footer] != 0x02:
-        raise LogError(f"{path}: corrupt run log (footer record missing)")
-    summary_start = struct.unpack_from("<Q", data, footer + 9)[0]
-    data_end = (summary_start or footer) - 13
-    if data_end < len(MAGIC) or data[data_end] != 0x0F:
-        raise LogError(f"{path}: corrupt run log (data-end record missing)")
+    if footer < len(MAGIC) or data[footer] != 0x02 or data[footer + 1 : footer + 9] != (
+        struct.pack("<Q", 20)
+    ):
+        raise LogError(f"{path}: corrupt run log (footer record missing or damaged)")
+    summary_start, summary_offset_start = struct.unpack_from("<QQ", data, footer + 9)
+    summary_crc = struct.unpack_from("<I", data, footer + 25)[0]
+    for name, offset in (("summary", summary_start), ("summary offset", summary_offset_start)):
+        if offset and not len(MAGIC) + 13 <= offset < footer:
+            raise LogError(
+                f"{path}: corrupt run log (footer's {name} start {offset} is outside the file's "
+                f"{len(data)} bytes)"
+            )
+    # the cell's writer always writes both CRCs: a zero one is damage, not an option
+    if not summary_start or not summary_crc:
+        raise LogError(f"{path}: corrupt run log (no summary, or its CRC is missing)")
+    if zlib.crc32(data[summary_start : footer + 25]) != summary_crc:
+        raise LogError(f"{path}: corrupt run log (summary CRC mismatch: bytes were changed)")
+    data_end = summary_start - 13
+    if data_end < len(MAGIC) or data[data_end : data_end + 9] != b"\x0f" + struct.pack("<Q", 4):
+        raise LogError(f"{path}: corrupt run log (data-end record missing or damaged)")
     expected = struct.unpack_from("<I", data, data_end + 9)[0]
-    if expected and zlib.crc32(data[:data_end]) != expected:
+    if not expected:
+        raise LogError(f"{path}: corrupt run log (data section CRC missing)")
+    if zlib.crc32(data[:data_end]) != expected:
         raise LogError(f"{path}: corrupt run log (data section CRC mismatch: bytes were changed)")
 
 
@@ -109,12 +126,22 @@ def read_log(
     path = Path(path)
     _check_magic(path)
     if _has_footer(path):
-        _check_data_crc(path)
+        _check_crcs(path)
         try:
             return _read_indexed(path, topics, with_attachments)
         except Exception as exc:  # any reader failure on a damaged file is one LogError
             raise LogError(f"{path}: corrupt run log ({type(exc).__name__}: {exc})") from exc
-    return _read_stream(path, topics)
+    if not path.name.endswith(".part"):  # the writer renames a log only once it is finished
+        raise LogError(
+            f"{path}: damaged run log: a finished log cut short ({path.stat().st_size} bytes, "
+            "no footer); only a writer's .mcap.part may end early"
+        )
+    try:
+        return _read_stream(path, topics)
+    except LogError:
+        raise
+    except Exception as exc:  # a damaged record the stream reader did not expect
+        raise LogError(f"{path}: corrupt run log ({type(exc).__name__}: {exc})") from exc
 
 
 def _read_indexed(path: Path, topics, with_attachments: bool) -> RunLog:

@@ -22,14 +22,30 @@ from cell.errors import RecipeError
 #: GelSight Mini sensing area (tactile_mnist constants; gsrobotics): width × height in mm.
 GELSIGHT_MINI_FOV_MM = (18.88, 14.16)
 
-PositiveMm = Annotated[float, Field(gt=0)]
-NonNegativeMm = Annotated[float, Field(ge=0)]
+#: the largest length a recipe or cell may name (mm): a cell's whole reach; past it a value
+#: is a typo or an attack (1e308 mm), never a connector
+MAX_MM = 2000.0
+PositiveMm = Annotated[float, Field(gt=0, le=MAX_MM)]
+NonNegativeMm = Annotated[float, Field(ge=0, le=MAX_MM)]
+CoordinateMm = Annotated[float, Field(ge=-MAX_MM, le=MAX_MM)]
+PointMm = Annotated[list[CoordinateMm], Field(min_length=2, max_length=2)]
+#: a name that is also a file name: letters, digits, ``_``, ``-`` and inner dots, no path
+SafeName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$", max_length=64)]
+#: the largest force (N) a recipe may allow: the wrist F/T sensors' range (Robotiq FT 300)
+MAX_FORCE_N = 300.0
+#: the most bytes, nested levels and alias expansions a recipe or cell file may have
+MAX_FILE_BYTES = 1 << 20
+MAX_NESTING = 40
+MAX_ALIASES = 100
+MAX_EXPANDED_NODES = 100_000
 
 
 class StrictModel(BaseModel):
-    """Base for every recipe model: unknown keys are rejected, models are immutable."""
+    """Base for every recipe model: unknown keys are rejected, models are immutable, and
+    values are taken as written (no ``true`` read as 1.0, no ``"12"`` read as 12, no
+    infinities or NaN)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 # ------------------------------------------------------------------------------ shapes
@@ -87,7 +103,7 @@ class StadiumShape(StrictModel):
 
 class PolygonShape(StrictModel):
     shape: Literal["polygon"]
-    points_mm: list[tuple[float, float]] = Field(min_length=3)
+    points_mm: list[PointMm] = Field(min_length=3, max_length=1000)
 
     @model_validator(mode="after")
     def _simple(self) -> PolygonShape:
@@ -113,11 +129,11 @@ class Feature(StrictModel):
     inside the opening whose top is ``depth_mm`` below the housing face (the USB-C tongue).
     """
 
-    name: str
+    name: Annotated[str, Field(max_length=64)]
     kind: Literal["recess", "boss"]
     shape: Shape
-    center_mm: tuple[float, float] = (0.0, 0.0)
-    angle_deg: float = 0.0
+    center_mm: PointMm = [0.0, 0.0]
+    angle_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
     depth_mm: PositiveMm
 
     def to_polygon(self) -> BaseGeometry:
@@ -129,7 +145,7 @@ class Peg(StrictModel):
 
     outline: Shape
     tip_chamfer_mm: Annotated[float, Field(ge=0, le=1.5)] = 0.0
-    features: list[Feature] = []
+    features: list[Feature] = Field(default=[], max_length=50)
 
     def outline_polygon(self) -> BaseGeometry:
         return self.outline.to_polygon()
@@ -149,7 +165,7 @@ class Hole(StrictModel):
     face: Shape | None = Field(
         default=None, description="outline of the flat housing face; None = fills the sensor"
     )
-    features: list[Feature] = []
+    features: list[Feature] = Field(default=[], max_length=50)
 
     def opening_polygon(self) -> BaseGeometry:
         return self.opening.to_polygon()
@@ -158,33 +174,43 @@ class Hole(StrictModel):
 class Process(StrictModel):
     """Process parameters of the cycle and the estimator (paper, Sec. IV and Alg. 1)."""
 
-    approach_height_mm: PositiveMm = 5.0
+    approach_height_mm: Annotated[float, Field(gt=0, le=200)] = 5.0
     press_depth_mm: Annotated[float, Field(gt=0, le=2.0)] = 0.8
     # the paper's fixed height cut; the touch2insert estimator uses it with `threshold: fixed`
     # (its default, `threshold: plateau`, cuts at a fraction of the local plateau instead)
-    z_threshold_mm: PositiveMm = 0.25
-    dbscan_eps_mm: PositiveMm = 0.25
-    dbscan_min_samples: Annotated[int, Field(ge=1)] = 6
-    icp_init_step_deg: Annotated[float, Field(gt=0, le=180)] = 10.0
-    icp_max_iterations: Annotated[int, Field(ge=1)] = 40
-    icp_inlier_distance_mm: PositiveMm = 0.12
-    lateral_stiffness_n_per_mm: PositiveMm = 1.0
-    rotational_stiffness_nmm_per_deg: PositiveMm = 20.0
-    insertion_depth_mm: PositiveMm
-    insertion_force_n: PositiveMm = Field(
+    z_threshold_mm: Annotated[float, Field(gt=0, le=2.0)] = 0.25
+    dbscan_eps_mm: Annotated[float, Field(gt=0, le=5.0)] = 0.25
+    dbscan_min_samples: Annotated[int, Field(ge=1, le=1000)] = 6
+    # at least 1°: 360 registration starts; finer steps only cost time
+    icp_init_step_deg: Annotated[float, Field(ge=1, le=180)] = 10.0
+    icp_max_iterations: Annotated[int, Field(ge=1, le=1000)] = 40
+    icp_inlier_distance_mm: Annotated[float, Field(gt=0, le=5.0)] = 0.12
+    lateral_stiffness_n_per_mm: Annotated[float, Field(gt=0, le=10_000)] = 1.0
+    rotational_stiffness_nmm_per_deg: Annotated[float, Field(gt=0, le=100_000)] = 20.0
+    insertion_depth_mm: Annotated[float, Field(gt=0, le=100)]
+    insertion_force_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)] = Field(
         default=4.0, description="nominal mating force (detents), felt at the end of the stroke"
     )
-    force_limit_n: PositiveMm
+    force_limit_n: Annotated[float, Field(gt=0, le=MAX_FORCE_N)]
     retouch_retries: Annotated[int, Field(ge=0, le=10)] = 2
-    retouch_offset_mm: NonNegativeMm = 0.5
+    retouch_offset_mm: Annotated[float, Field(ge=0, le=10)] = 0.5
     min_confidence: Annotated[float, Field(ge=0, le=1)] = 0.6
+
+    @model_validator(mode="after")
+    def _force_limit_allows_the_mating(self) -> Process:
+        if self.force_limit_n <= self.insertion_force_n:
+            raise ValueError(
+                f"force_limit_n ({self.force_limit_n} N) must exceed insertion_force_n "
+                f"({self.insertion_force_n} N): every insertion would trip the limit"
+            )
+        return self
 
 
 class ConnectorRecipe(StrictModel):
     """One connector: peg, hole, symmetry and process (see ``recipes/connectors``)."""
 
-    name: str
-    description: str = ""
+    name: SafeName
+    description: Annotated[str, Field(max_length=2000)] = ""
     symmetry_deg: Literal[360, 180, "none"]
     peg: Peg
     hole: Hole
@@ -237,9 +263,9 @@ class ConnectorRecipe(StrictModel):
 
 
 class PoseModel(StrictModel):
-    x_mm: float = 0.0
-    y_mm: float = 0.0
-    theta_deg: float = 0.0
+    x_mm: CoordinateMm = 0.0
+    y_mm: CoordinateMm = 0.0
+    theta_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
 
     def to_se2(self) -> geometry.SE2:
         return geometry.SE2(self.x_mm, self.y_mm, self.theta_deg)
@@ -277,7 +303,7 @@ class Loopback(StrictModel):
     receive the simulator's address (see ``plugins/simulators/loopback_cell.py``).
     """
 
-    surface_z_mm: float = 100.0
+    surface_z_mm: CoordinateMm = 100.0
     tactile: dict[str, Any] = {}
     contact: dict[str, Any] = {}
 
@@ -285,7 +311,7 @@ class Loopback(StrictModel):
 class CellConfig(StrictModel):
     """A cell: one plugin per role, the fixed frames, and (for simulation) the perturbation."""
 
-    name: str
+    name: SafeName
     sensor: PluginChoice
     robot: PluginChoice
     estimator: PluginChoice
@@ -293,7 +319,7 @@ class CellConfig(StrictModel):
     frames: Frames
     simulation: Simulation | None = None
     loopback: Loopback | None = None
-    state_timeout_s: PositiveMm = 30.0
+    state_timeout_s: Annotated[float, Field(gt=0, le=3600)] = 30.0
 
     def content_hash(self) -> str:
         canon = json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()
@@ -303,9 +329,19 @@ class CellConfig(StrictModel):
 # ------------------------------------------------------------------------------ loading
 
 
+#: errors listed per file; the rest are counted (a mangled file must not print pages)
+MAX_ERRORS = 6
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _format_errors(path: Path, err: ValidationError) -> str:
-    lines = [f"{path}: {err.error_count()} error(s)"]
-    for e in err.errors():
+    errors = err.errors()
+    lines = [f"{path}: {len(errors)} error(s)"]
+    for e in errors[:MAX_ERRORS]:
         loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-after"))
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
@@ -314,45 +350,137 @@ def _format_errors(path: Path, err: ValidationError) -> str:
             msg = "missing required field"
         elif e["type"] == "literal_error":
             msg = f"expected {e.get('ctx', {}).get('expected', 'one of the allowed values')}"
-        elif "type" in e["type"] or e["type"].endswith("_parsing"):
-            msg = f"{msg} (got {e.get('input')!r})"
-        lines.append(f"  {loc or '<root>'}: {msg}")
+        if e["type"] not in ("extra_forbidden", "missing") and "input" in e:
+            if not isinstance(e["input"], dict | list):
+                msg = f"{msg} (got {_short(e['input'])})"
+        lines.append(f"  {loc or '<root>'}: {msg[:200]}")
+    if len(errors) > MAX_ERRORS:
+        lines.append(f"  ... and {len(errors) - MAX_ERRORS} more")
     return "\n".join(lines)
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses what a recipe never needs and an attack does: nesting
+    past MAX_NESTING, more than MAX_ALIASES alias uses (an anchor bomb), and duplicate keys
+    (YAML silently keeps the last one)."""
+
+    def __init__(self, stream) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                mark = self.peek_event().start_mark
+                raise yaml.YAMLError(f"more than {MAX_ALIASES} aliases (line {mark.line + 1})")
+        self._depth += 1
+        try:
+            if self._depth > MAX_NESTING:
+                mark = self.peek_event().start_mark
+                raise yaml.YAMLError(f"nested deeper than {MAX_NESTING} (line {mark.line + 1})")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def get_single_node(self):
+        node = super().get_single_node()
+        if node is not None:
+            size = self._expanded_size(node, {})
+            if size > MAX_EXPANDED_NODES:
+                raise yaml.YAMLError(
+                    f"expands to more than {MAX_EXPANDED_NODES} values through its aliases "
+                    "(an alias bomb?)"
+                )
+        return node
+
+    def _expanded_size(self, node, memo: dict[int, int]) -> int:
+        """Values the document holds once every alias is expanded (shared nodes counted at
+        each use, computed once each)."""
+        if id(node) in memo:
+            return memo[id(node)]
+        memo[id(node)] = MAX_EXPANDED_NODES + 1  # a cycle expands without end
+        if isinstance(node, yaml.MappingNode):
+            size = 1 + sum(
+                self._expanded_size(k, memo) + self._expanded_size(v, memo) for k, v in node.value
+            )
+        elif isinstance(node, yaml.SequenceNode):
+            size = 1 + sum(self._expanded_size(v, memo) for v in node.value)
+        else:
+            size = 1
+        memo[id(node)] = size
+        return size
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.setdefault(key, key_node.start_mark.line + 1)
+            except TypeError:  # an unhashable key: the constructor reports it
+                continue
+            if first != key_node.start_mark.line + 1:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {_short(key)} (first on line {first})",
+                    key_node.start_mark,
+                )  # fmt: skip
+        return super().construct_mapping(node, deep)
+
+
+def _parse_yaml(text: bytes | str, source: str) -> Any:
+    """Parse bounded YAML; every failure is one RecipeError naming ``source``."""
+    if len(text) > MAX_FILE_BYTES:
+        raise RecipeError(f"{source}: {len(text)} bytes; a recipe or cell file is at most 1 MiB")
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            bad = _short(text[exc.start : exc.start + 4])
+            raise RecipeError(f"{source}: not UTF-8 text (byte {exc.start}: {bad})") from None
+    try:
+        return yaml.load(text, Loader=_BoundedLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        detail = str(exc).replace("<unicode string>", source)
+        lines = detail.splitlines()
+        short = "\n  ".join(line[:200] for line in lines[:6])
+        raise RecipeError(f"{source}: not valid YAML: {short}") from None
+    except RecursionError:
+        raise RecipeError(f"{source}: nested too deeply to read") from None
 
 
 def _load_yaml(path: Path) -> Any:
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise RecipeError(f"{path}: larger than 1 MiB; not a recipe or cell file")
+        raw = path.read_bytes()
     except OSError as exc:
         raise RecipeError(f"{path}: cannot read file ({exc.strerror})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RecipeError(f"{path}: not valid YAML: {exc}") from exc
+    data = _parse_yaml(raw, str(path))
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
 
 
-def _load_model(path: str | Path, model: type[StrictModel]) -> Any:
-    path = Path(path)
-    data = _load_yaml(path)
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        raise RecipeError(_format_errors(path, exc)) from None
-
-
-def from_text(text: bytes | str, source: str, model: type[StrictModel]) -> Any:
-    """Validate YAML text (e.g. a run log's attachment); errors name ``source``."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RecipeError(f"{source}: not valid YAML: {exc}") from exc
+def _validate(data: Any, source: str, model: type[StrictModel]) -> Any:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
         raise RecipeError(_format_errors(Path(source), exc)) from None
+    except RecursionError:
+        raise RecipeError(f"{source}: nested too deeply to validate") from None
+    except (ValueError, TypeError, ArithmeticError) as exc:  # e.g. geometry on extreme input
+        raise RecipeError(f"{source}: invalid geometry ({type(exc).__name__}: {exc})") from None
+
+
+def _load_model(path: str | Path, model: type[StrictModel]) -> Any:
+    path = Path(path)
+    return _validate(_load_yaml(path), str(path), model)
+
+
+def from_text(text: bytes | str, source: str, model: type[StrictModel]) -> Any:
+    """Validate YAML text (e.g. a run log's attachment); errors name ``source``."""
+    return _validate(_parse_yaml(text, source), source, model)
 
 
 def load_recipe(path: str | Path) -> ConnectorRecipe:

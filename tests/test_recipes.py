@@ -137,3 +137,57 @@ def test_json_schema_lists_both_file_kinds():
     schemas = json_schemas()
     assert "peg" in schemas["connector_recipe"]["properties"]
     assert "frames" in schemas["cell_config"]["properties"]
+
+
+@pytest.mark.parametrize(
+    "edit,fragment",
+    [
+        ("  force_limit_n: 20.0", "  force_limit_n: .inf"),
+        ("  insertion_force_n: 10.0", "  insertion_force_n: 500"),
+        ("  approach_height_mm: 5.0", "  approach_height_mm: true"),
+        ("  press_depth_mm: 0.8", '  press_depth_mm: "0.8"'),
+        ("  icp_init_step_deg: 10", "  icp_init_step_deg: 1e-6"),
+        ("  depth_mm: 6.8", "  depth_mm: 1.0e+308"),
+        ("name: usb_c", "name: ../../escape"),
+        ("name: usb_c", "name: a/b"),
+        ("  insertion_force_n: 10.0", "  insertion_force_n: 25.0"),
+    ],
+)
+def test_absurd_recipe_values_are_refused_with_the_field_named(tmp_path, edit, fragment):
+    from cell.errors import RecipeError
+
+    text = (CONNECTORS / "usb_c.yaml").read_text()
+    assert edit in text
+    path = tmp_path / "r.yaml"
+    path.write_text(text.replace(edit, fragment, 1))
+    with pytest.raises(RecipeError) as err:
+        load_recipe(path)
+    message = str(err.value)
+    assert str(path) in message and message.count("\n") < 8
+    field = fragment.split(":")[0].strip()
+    assert field in message or "force_limit_n" in message, message
+
+
+@pytest.mark.parametrize(
+    "raw,fragment",
+    [
+        (b"name: x\nname: y\n", "duplicate key 'name' (first on line 1)"),
+        (b"a: " + b"[" * 500 + b"]" * 500, "nested deeper than"),
+        (b"name: caf\xe9\n", "not UTF-8 text (byte 9"),
+        (
+            b"a: &a [x,x,x,x,x,x,x,x,x]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\n"
+            + b"".join(f"{c}: &{c} [{','.join(['*' + p] * 9)}]\n".encode()
+                       for p, c in zip("bcdefgh", "cdefghi", strict=True)),
+            "expands to more than 100000 values",
+        ),
+    ],
+)  # fmt: skip
+def test_hostile_yaml_is_refused_in_one_short_message(tmp_path, raw, fragment):
+    from cell.errors import RecipeError
+
+    path = tmp_path / "hostile.yaml"
+    path.write_bytes(raw)
+    with pytest.raises(RecipeError) as err:
+        load_recipe(path)
+    assert fragment in str(err.value) and len(str(err.value)) < 600, str(err.value)
+    assert str(path) in str(err.value)

@@ -1,0 +1,259 @@
+"""Seeded, bounded fuzzers of what the cell reads: recipes, cell configs, run logs, the log
+index and device replies. Each ``*_cases`` generator yields (label, input, must_reject); each
+``check_*`` runs one input and returns "" when the cell handled it, else what went wrong (a
+traceback's type, an absurd input accepted, an error message pages long). Shared by the test
+suite (a few thousand inputs) and ``cell bench fuzz`` (as many as asked).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tempfile
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from cell.errors import CellError, LogError, RecipeError
+
+#: a short error: what a person reads in one look
+MAX_ERROR_LINES = 10
+MAX_ERROR_CHARS = 1500
+#: values no numeric field may take; each must be refused wherever it lands
+ABSURD_NUMBERS: list[Any] = [
+    math.inf, -math.inf, math.nan, 1e308, -1e308, True, False, "12.5", None, [], {}, "inf",
+]  # fmt: skip
+#: values that are wrong for some fields only: they must never crash, may be accepted
+ODD_NUMBERS: list[Any] = [0, -1, 1e-9, 1e6, 0.5, 7]
+BAD_NAMES = ["../../escape", "a/b", "", ".", "..", "x" * 200, "bad name", "/abs"]
+
+
+def mutate_bytes(data: bytes, rng: np.random.Generator) -> tuple[str, bytes]:
+    """One random damage: flip bits, cut, zero a range, insert junk, or repeat a slice."""
+    n = len(data)
+    op = int(rng.integers(5))
+    if op == 0:
+        out = bytearray(data)
+        for _ in range(int(rng.integers(1, 9))):
+            out[int(rng.integers(n))] ^= 1 << int(rng.integers(8))
+        return "flip", bytes(out)
+    if op == 1:
+        cut = int(rng.integers(0, n))
+        return f"cut at {cut}", data[:cut]
+    a = int(rng.integers(n))
+    b = min(n, a + int(rng.integers(1, 64)))
+    if op == 2:
+        return f"zero {a}:{b}", data[:a] + bytes(b - a) + data[b:]
+    if op == 3:
+        junk = rng.integers(0, 256, int(rng.integers(1, 32)), dtype=np.uint8).tobytes()
+        return f"insert at {a}", data[:a] + junk + data[a:]
+    return f"repeat {a}:{b}", data[:b] + data[a:b] + data[b:]
+
+
+def _leaves(tree: Any, path: tuple = ()) -> Iterator[tuple[tuple, Any]]:
+    if isinstance(tree, dict):
+        for k, v in tree.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(tree, list):
+        for i, v in enumerate(tree):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path, tree
+
+
+def _set(tree: Any, path: tuple, value: Any) -> None:
+    for key in path[:-1]:
+        tree = tree[key]
+    tree[path[-1]] = value
+
+
+def _textual_attacks(text: str, rng: np.random.Generator) -> list[tuple[str, bytes]]:
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 9)}]\n"
+        for p, c in zip("abcdefgh", "bcdefghi", strict=True)
+    )
+    top = [ln for ln in text.splitlines() if ln[:1].isalpha() and ":" in ln]
+    first = top[0] if top else "name: x"
+    return [
+        ("anchor bomb", bomb.encode()),
+        ("nested 600 deep", ("a: " + "[" * 600 + "]" * 600 + "\n").encode()),
+        ("nested mappings", ("".join("  " * i + f"k{i}:\n" for i in range(300)) + "x").encode()),
+        ("not UTF-8", text.encode()[:40] + b"\xff\xfe\xfa" + text.encode()[40:]),
+        ("duplicate key", (text + "\n" + first + "\n").encode()),
+        ("python tag", b"name: !!python/object/apply:os.system ['true']\n"),
+        ("not a mapping", b"- 1\n- 2\n"),
+        ("empty", b""),
+        ("binary", rng.integers(0, 256, 256, dtype=np.uint8).tobytes()),
+    ]
+
+
+def yaml_cases(text: str, rng: np.random.Generator, n: int) -> Iterator[tuple[str, bytes, bool]]:
+    """``n`` mutations of a valid YAML file: absurd leaves (must be refused), odd leaves,
+    removed and unknown keys, bad names, and textual attacks (must be refused)."""
+    base = yaml.safe_load(text)
+    leaves = list(_leaves(base))
+    attacks = _textual_attacks(text, rng)
+    for i in range(n):
+        kind = int(rng.integers(6)) if i >= len(attacks) else -1
+        if kind == -1:
+            label, raw = attacks[i]
+            yield label, raw, True
+            continue
+        tree = copy.deepcopy(base)
+        path, value = leaves[int(rng.integers(len(leaves)))]
+        where = ".".join(map(str, path))
+        if kind in (0, 1) and isinstance(value, int | float) and not isinstance(value, bool):
+            bad = ABSURD_NUMBERS[int(rng.integers(len(ABSURD_NUMBERS)))]
+            _set(tree, path, bad)
+            yield f"{where} = {bad!r}", yaml.safe_dump(tree).encode(), True
+        elif kind == 2 and isinstance(value, int | float) and not isinstance(value, bool):
+            odd = ODD_NUMBERS[int(rng.integers(len(ODD_NUMBERS)))]
+            _set(tree, path, odd)
+            yield f"{where} = {odd!r}", yaml.safe_dump(tree).encode(), False
+        elif kind == 3 and path and path[-1] == "name" and len(path) == 1:
+            bad = BAD_NAMES[int(rng.integers(len(BAD_NAMES)))]
+            _set(tree, path, bad)
+            yield f"name = {bad!r}", yaml.safe_dump(tree).encode(), True
+        elif kind == 4 and len(path) > 1:
+            parent = tree
+            for key in path[:-2]:
+                parent = parent[key]
+            target = parent[path[-2]]
+            if isinstance(target, dict):
+                target["unknown_key_xyz"] = 1
+                yield f"{where}: unknown key", yaml.safe_dump(tree).encode(), True
+            else:
+                yield f"{where} = 'text'", _with(tree, path, "text"), True
+        elif kind == 5 and isinstance(value, str):
+            yield f"{where} = 5", _with(tree, path, 5), True
+        else:
+            _set(tree, path, None)
+            yield f"{where} = null", yaml.safe_dump(tree).encode(), False
+
+
+def _with(tree: Any, path: tuple, value: Any) -> bytes:
+    _set(tree, path, value)
+    return yaml.safe_dump(tree).encode()
+
+
+def _short_enough(message: str) -> str:
+    lines = message.count("\n") + 1
+    if lines > MAX_ERROR_LINES or len(message) > MAX_ERROR_CHARS:
+        return f"error message too long ({lines} lines, {len(message)} chars)"
+    return ""
+
+
+def check_yaml_file(
+    raw: bytes, must_reject: bool, load: Callable[[Path], Any], folder: Path
+) -> str:
+    """Load ``raw`` from a file in ``folder`` with ``load``; "" if handled."""
+    path = folder / "fuzzed.yaml"
+    path.write_bytes(raw)
+    try:
+        load(path)
+    except RecipeError as exc:
+        return _short_enough(str(exc))
+    except Exception as exc:  # noqa: BLE001 - what the fuzzer is here to find
+        return f"traceback: {type(exc).__name__}: {str(exc)[:200]}"
+    return "absurd input accepted" if must_reject else ""
+
+
+def check_log(raw: bytes, finished: bool, folder: Path, original: bytes) -> str:
+    """Audit a damaged log; "" if it was refused with one LogError line (or, for an
+    interrupted ``.part`` log, audited as interrupted)."""
+    from cell.audit import audit_log
+
+    path = folder / ("fuzzed.mcap" if finished else "fuzzed.mcap.part")
+    path.write_bytes(raw)
+    try:
+        audit = audit_log(path)
+    except LogError as exc:
+        return "" if "\n" not in str(exc) else "multi-line error"
+    except Exception as exc:  # noqa: BLE001
+        return f"traceback: {type(exc).__name__}: {str(exc)[:200]}"
+    finally:
+        path.unlink()
+    if finished and raw != original:
+        return f"damaged finished log audited as {audit.outcome}"
+    if not finished and audit.complete:
+        return "a torn .part log audited as complete"
+    return ""
+
+
+def check_index(raw: bytes, folder: Path, valid_lines: list[bytes]) -> str:
+    """Read, verify, query and repair a damaged index; "" if nothing crashed and the repair
+    kept every valid line that survived the damage intact."""
+    from cell import logindex, logquery
+
+    shutil_rm(folder)
+    folder.mkdir(parents=True)
+    (folder / logindex.INDEX_NAME).write_bytes(raw)
+    try:
+        logindex.read(folder)
+        logindex.verify(folder, check_files=False)
+        logquery.stats(folder)
+        logquery.select(folder, failed=True, since="2026-01-01")
+        survivors = sum(
+            line in raw.split(b"\n")[:-1] if raw.endswith(b"\n") else line in raw.split(b"\n")
+            for line in valid_lines
+        )
+        kept = logindex.repair(folder).kept
+    except CellError as exc:
+        return f"refused: {exc}"
+    except Exception as exc:  # noqa: BLE001
+        return f"traceback: {type(exc).__name__}: {str(exc)[:200]}"
+    if kept < survivors:
+        return f"repair kept {kept} of {survivors} intact lines"
+    return ""
+
+
+def shutil_rm(folder: Path) -> None:
+    import shutil
+
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def device_reply_cases(rng: np.random.Generator, n: int) -> Iterator[tuple[str, bytes]]:
+    """Random and damaged device replies: junk of every length, and mutated valid frames."""
+    from plugins.devices import modbus_rtu, robotiq_ft300
+
+    valid = [
+        modbus_rtu.frame(9, bytes([0x04, 0x06]) + bytes(6)),
+        robotiq_ft300.encode_frame(1.0, -2.0, 3.0, 0.1, 0.2, 0.3),
+    ]
+    for i in range(n):
+        if i % 2:
+            size = int(rng.integers(0, 80))
+            yield "junk", rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+        else:
+            label, raw = mutate_bytes(valid[int(rng.integers(len(valid)))], rng)
+            yield label, raw
+
+
+def check_device_reply(raw: bytes) -> str:
+    """Feed one reply to every decoder; "" unless one raised something but DeviceError."""
+    from cell.errors import DeviceError
+    from plugins.devices.melfa_mxt import MxtPacket
+    from plugins.devices.robotiq_ft300 import StreamParser
+    from plugins.devices.robotiq_gripper import GripperStatus
+
+    for name, decode in (
+        ("MXT", MxtPacket.decode),
+        ("2F status", GripperStatus.decode),
+        ("FT 300 stream", lambda b: StreamParser().feed(b, 0.0)),
+    ):
+        try:
+            decode(raw)
+        except DeviceError:
+            pass
+        except Exception as exc:  # noqa: BLE001
+            return f"{name}: traceback: {type(exc).__name__}: {str(exc)[:200]}"
+    return ""
+
+
+def scratch() -> Path:
+    """A fresh scratch folder for one fuzz run."""
+    return Path(tempfile.mkdtemp(prefix="touch2insert-fuzz-"))
