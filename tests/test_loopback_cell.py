@@ -100,11 +100,11 @@ def test_killed_simulator_ends_the_cycle_safe_and_the_next_reports_it_down(
 
 
 def test_admittance_loop_holds_below_a_too_low_force_limit(tmp_path):
-    # USB-C's detents need 10 N; a 6 N limit makes the admittance loop push at 0.8 × 6 N and
+    # USB-C's detents need 10 N; a 12 N limit makes the admittance loop push at 0.8 × 12 N and
     # stall in the detents, or, where the detent force rises faster than the 100 Hz F/T
     # stream shows it, stop on the limit: either way it reports and stops, overshooting by
     # at most about one F/T sample of the detent's rise (100 N/mm × 0.0175 mm per cycle).
-    recipe = recipe_copy(tmp_path, "usb_c", force_limit_n=6.0)
+    recipe = recipe_copy(tmp_path, "usb_c", force_limit_n=12.0)
     runner = Runner(recipe, loopback_cell(tmp_path), seed=3, log_dir=tmp_path)
     try:
         result = runner.run_cycle(0)
@@ -113,7 +113,7 @@ def test_admittance_loop_holds_below_a_too_low_force_limit(tmp_path):
         runner.close()
     assert result.failed_state == "stiffness_insert", result.cause
     assert "jammed at" in result.cause or "force limit" in result.cause, result.cause
-    assert trace_max <= 6.0 + 2.0
+    assert trace_max <= 12.0 + 2.0
 
 
 def test_doctor_reports_every_loopback_device():

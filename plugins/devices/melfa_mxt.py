@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import time
 from dataclasses import dataclass, field
 
 from cell.errors import DeviceError, DeviceTimeoutError
@@ -61,6 +62,8 @@ class MxtPacket:
         if len(raw) != SIZE:
             raise DeviceError(f"MXT packet must be {SIZE} bytes, got {len(raw)}")
         v = struct.unpack(LAYOUT, raw)
+        if not all(math.isfinite(x) for x in v[4:12]):
+            raise DeviceError("MXT reply carries a non-finite pose (damaged packet)")
         mons = []
         for i in range(3):
             b = 21 + i * 12
@@ -105,6 +108,7 @@ class MelfaRealtime:
         self.max_lost = max_lost
         self.lost = 0
         self.lost_total = 0
+        self.late_total = 0  # replies that came after their cycle (discarded, by CCount)
         self.count = 0
         self.sock: socket.socket | None = None
 
@@ -132,21 +136,30 @@ class MelfaRealtime:
         self.count += 1
         packet.ccount = self.count
         self.sock.sendto(packet.encode(), self.address)
-        try:
-            raw, _ = self.sock.recvfrom(512)
-        except TimeoutError:
-            self.lost += 1
-            self.lost_total += 1
-            if self.lost >= self.max_lost:
-                raise DeviceError(
-                    f"MELFA {self.address[0]}:{self.address[1]}: robot down "
-                    f"({self.lost} lost packets in a row)"
+        deadline = time.monotonic() + self.recv_timeout_s
+        while True:  # the reply to *this* packet: a late reply to an earlier one is skipped
+            try:
+                self.sock.settimeout(max(1e-4, deadline - time.monotonic()))
+                raw, _ = self.sock.recvfrom(512)
+            except TimeoutError:
+                self.lost += 1
+                self.lost_total += 1
+                if self.lost >= self.max_lost:
+                    raise DeviceError(
+                        f"MELFA {self.address[0]}:{self.address[1]}: robot down "
+                        f"({self.lost} lost packets in a row)"
+                    ) from None
+                raise DeviceTimeoutError(
+                    f"MELFA: no reply within {self.recv_timeout_s * 1000:.1f} ms"
                 ) from None
-            raise DeviceTimeoutError(
-                f"MELFA: no reply within {self.recv_timeout_s * 1000:.1f} ms"
-            ) from None
+            except OSError as exc:
+                raise DeviceError(f"MELFA {self.address[0]}:{self.address[1]}: {exc}") from exc
+            reply = MxtPacket.decode(raw)
+            if reply.ccount == packet.ccount:
+                break
+            self.late_total += 1
         self.lost = 0
-        return pose_from_wire(MxtPacket.decode(raw).data)
+        return pose_from_wire(reply.data)
 
     def exchange_null(self) -> tuple[float, ...]:
         """A NULL command: the controller answers with its pose and does not move."""

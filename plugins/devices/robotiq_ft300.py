@@ -88,6 +88,12 @@ class RobotiqFT300:
         self._last_frame_t = 0.0
 
     def connect(self) -> None:
+        """Open the port and start the stream; a reconnect starts from a clean parser (no
+        bad-frame count or half frame carried over from the link that failed)."""
+        self.parser = StreamParser()
+        self.latest = None
+        if self.serial is not None:
+            self.close()
         try:
             self.serial = serial.Serial(
                 self.port_name, 19200, bytesize=8, parity="N", stopbits=1, timeout=0.02

@@ -92,10 +92,16 @@ class RobotiqGripper:
         self._keepalive: threading.Thread | None = None
         self._keepalive_stop = threading.Event()
         self.keepalive_error: str | None = None
+        self.keepalive_failures = 0
+        self._last_ok = time.monotonic()
 
     def connect(self) -> None:
+        """Open the bus; a gripper in a fault that re-activation clears (0x9: no
+        communication for 1 s, after a stall of this client) is re-activated here."""
         self.bus.open()
-        self.status()  # answers, or raises DeviceTimeoutError naming the port and slave
+        st = self.status(raise_fault=False)  # answers, or raises naming the port and slave
+        if st.fault >= 0x08 or st.activation_state != 3:
+            self.activate()
 
     def close(self) -> None:
         self.stop_keepalive()
@@ -103,11 +109,15 @@ class RobotiqGripper:
             self.bus.close()
 
     def start_keepalive(self, period_s: float = 0.2) -> None:
-        """Poll the status every ``period_s`` (< 1 s) so the gripper never faults for silence;
-        the first failure is kept in :attr:`keepalive_error` and ends the polling."""
+        """Poll the status every ``period_s`` (< 1 s) on a thread of its own, so the gripper
+        never faults for silence. A failed poll does not end the polling: it is counted, kept
+        in :attr:`keepalive_error` until a poll succeeds again, and :meth:`keepalive_age_s`
+        tells how long the link has been without an answer."""
         self.stop_keepalive()
         self._keepalive_stop.clear()
         self.keepalive_error = None
+        self.keepalive_failures = 0
+        self._last_ok = time.monotonic()
 
         def poll() -> None:
             while not self._keepalive_stop.wait(period_s):
@@ -115,10 +125,17 @@ class RobotiqGripper:
                     self.status()
                 except DeviceError as exc:
                     self.keepalive_error = str(exc)
-                    return
+                    self.keepalive_failures += 1
+                else:
+                    self.keepalive_error = None
+                    self._last_ok = time.monotonic()
 
-        self._keepalive = threading.Thread(target=poll, daemon=True)
+        self._keepalive = threading.Thread(target=poll, daemon=True, name="gripper-keepalive")
         self._keepalive.start()
+
+    def keepalive_age_s(self) -> float:
+        """Seconds since the keepalive's last answered poll (0 when it is not running)."""
+        return 0.0 if self._keepalive is None else time.monotonic() - self._last_ok
 
     def stop_keepalive(self) -> None:
         if self._keepalive is not None:
@@ -130,11 +147,13 @@ class RobotiqGripper:
         with self._lock:
             self.bus.write_registers(self.slave, COMMAND_REGISTER, payload)
 
-    def status(self) -> GripperStatus:
+    def status(self, raise_fault: bool = True) -> GripperStatus:
+        """The decoded status; a major fault raises DeviceError unless ``raise_fault`` is
+        False (how :meth:`connect` finds a fault to clear)."""
         with self._lock:
             data = self.bus.read_registers(self.slave, STATUS_REGISTER, 3)
         st = GripperStatus.decode(data)
-        if st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
+        if raise_fault and st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
             raise DeviceError(f"gripper fault {st.fault:#x}: {st.fault_text()}")
         return st
 

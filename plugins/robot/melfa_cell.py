@@ -189,16 +189,18 @@ class MelfaCellRobot(Robot):
                 if name in self._down:
                     self._reconnect(name)
                 if name == "arm":
-                    self._pose = self.arm.exchange_null()
+                    self._pose = self._null_with_retries()
                     report["arm"] = (
                         f"MELFA {self.controller} at {self.arm.address[0]}:{self.arm.address[1]}, "
-                        f"cycle {self.cycle_s * 1000:.1f} ms, lost {self.arm.lost_total} packets"
+                        f"cycle {self.cycle_s * 1000:.1f} ms, lost {self.arm.lost_total} packets, "
+                        f"late {self.arm.late_total}"
                     )
                 elif name == "gripper":
                     st = self.gripper.status()
                     report["gripper"] = (
                         f"Robotiq 2F on {self.gripper.bus.port_name} slave {self.gripper.slave}: "
-                        f"gSTA {st.activation_state}, gOBJ {st.object_state}, gFLT {st.fault}"
+                        f"gSTA {st.activation_state}, gOBJ {st.object_state}, gFLT {st.fault}, "
+                        f"keepalive {self.gripper.keepalive_failures} failed polls"
                     )
                 else:
                     w = self.ft.wrench()
@@ -211,6 +213,17 @@ class MelfaCellRobot(Robot):
                 report[name] = f"DOWN: {exc}"
                 report["ok"] = False
         return report
+
+    def _null_with_retries(self, attempts: int = 5) -> tuple[float, ...]:
+        """A NULL exchange for the pre-cycle check; a late or lost reply is retried (one late
+        reply is not a dead arm; ``max_lost_packets`` in a row is)."""
+        for i in range(attempts):
+            try:
+                return self.arm.exchange_null()
+            except DeviceTimeoutError:
+                if i == attempts - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     def close(self) -> None:
         for _, device in self._devices():

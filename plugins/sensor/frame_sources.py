@@ -123,6 +123,11 @@ class FolderSource(FrameSource):
                 best = (n, p)
         return None if best is None else best[1]
 
+    def has_new_frame(self) -> bool:
+        """True when a frame newer than the last one read is in the folder (a followed stream
+        that stalled is back)."""
+        return self._next_file() is not None
+
     def _take(self, path: Path) -> None:
         n = _frame_number(path)
         if self.last >= 0:

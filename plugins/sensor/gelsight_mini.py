@@ -20,7 +20,7 @@ import numpy as np
 
 from cell.contracts import PluginContext, TactileFrame, TactileSensor, check_params
 from cell.errors import DeviceError, TactileImageError
-from plugins.sensor.frame_sources import CameraSource, FrameSource, open_source
+from plugins.sensor.frame_sources import CameraSource, FolderSource, FrameSource, open_source
 
 HEIGHT_PX, WIDTH_PX = 240, 320
 PARAMS = {
@@ -85,13 +85,21 @@ class GelSightMini(TactileSensor):
             self.source = None
 
     def health(self) -> dict[str, Any]:
-        """A live camera that failed is reopened and read once; a recording that failed
-        stays down (its frames are gone)."""
+        """A live camera that failed is reopened and read once; a followed folder that
+        stalled is back as soon as a new frame has arrived; a recording that failed stays
+        down (its frames are gone)."""
         if self.last_error is not None and isinstance(self.source, CameraSource):
             try:
                 self._read(latest=True)
             except DeviceError:
                 pass
+        elif (
+            self.last_error is not None
+            and isinstance(self.source, FolderSource)
+            and self.source.follow
+            and self.source.has_new_frame()
+        ):
+            self.last_error = None
         src = self.source
         report: dict[str, Any] = {
             "ok": src is not None and self.last_error is None,

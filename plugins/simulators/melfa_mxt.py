@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import socket
 import threading
+import time
 from collections.abc import Callable
 
 from plugins.devices.melfa_mxt import END, MOVE, POSE, MxtPacket
@@ -31,6 +32,7 @@ class MelfaSimulator:
         self.on_pose = on_pose
         self.step_mm = step_mm
         self.silent = False
+        self.late_replies = 0  # the next N replies come 20 ms late (past the client's timeout)
         self.received: list[MxtPacket] = []
         self._stop = False
         self._thread = threading.Thread(target=self._serve, daemon=True)
@@ -54,6 +56,9 @@ class MelfaSimulator:
                 if self.on_pose is not None:
                     self.on_pose(self.pose)
             reply = MxtPacket(pkt.command, 0, POSE, tuple(self.pose), ccount=pkt.ccount)
+            if self.late_replies > 0:
+                self.late_replies -= 1
+                time.sleep(0.02)
             self.sock.sendto(reply.encode(), peer)
 
     def close(self) -> None:

@@ -39,13 +39,16 @@ class FT300Simulator(PtyDevice):
                 ready, _, _ = select.select([self.master], [], [], 0.002)
                 if ready:
                     self.received += os.read(self.master, 256)
-                    if START_STREAM in self.received:
+                    # in arrival order: a jam then a new start (a reconnect) streams again
+                    start, jam = self.received.rfind(START_STREAM), self.received.rfind(JAM[:10])
+                    if start >= 0 and start > jam:
                         self.streaming = True
                         echo = START_STREAM[:6]
                         os.write(self.master, echo + crc16(echo))  # the write is acknowledged
-                        self.received = self.received.replace(START_STREAM, b"")
-                    if JAM[:10] in self.received:
+                        self.received = b""
+                    elif jam >= 0:
                         self.streaming = False
+                        self.received = b""
                 if self.streaming and time.monotonic() >= next_t and self.mode != "silent":
                     next_t = time.monotonic() + self.period
                     self._n += 1

@@ -39,6 +39,7 @@ class RobotiqSimulator(PtyDevice):
         self.position = 0
         self.fault = 0
         self.mode = "ok"
+        self.corrupt_next = 0
         self.polls_since_move = 0
         self.comm_timeout_s = 1.0
         self.last_request_t = time.monotonic()
@@ -92,7 +93,10 @@ class RobotiqSimulator(PtyDevice):
     # -------------------------------------------------------------------- wire
     def _reply(self, body: bytes) -> None:
         frame = body + crc16(body)
-        if self.mode == "corrupt":
+        if self.corrupt_next > 0:  # a one-off line glitch: the next N replies fail their CRC
+            self.corrupt_next -= 1
+            frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])
+        elif self.mode == "corrupt":
             frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])
         elif self.mode == "torn":
             frame = frame[: len(frame) // 2]
