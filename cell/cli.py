@@ -579,6 +579,148 @@ def bench_logs(
         out.print(t)
 
 
+@bench_app.command("faults")
+def bench_faults(
+    recipe: str = typer.Option("usb_c", help="connector recipe file or name"),
+    fault: list[str] = typer.Option(None, help="only these faults (repeat); default all"),
+    state: list[str] = typer.Option(None, help="only these working states (repeat)"),
+    seed: int = typer.Option(0),
+    log_dir: Path | None = typer.Option(None, help="keep the cycles' logs here"),
+    json_out: bool = typer.Option(False, "--json", help="one JSON object per entry"),
+) -> None:
+    """The fault matrix: each fault injected as the cycle enters each working state, on the
+    simulated cell and on the loopback cell (real protocols). Per entry: where it was met,
+    its kind, the stop latency against the control period, whether the log is complete and
+    the next cycle succeeded once the device was back. Exit 1 if any entry falls short."""
+    import tempfile
+
+    from cell.benchfaults import faults, run_matrix
+    from cell.runner import resolve_recipe
+    from cell.sequence import WORK_STATES
+
+    known = [f.name for f in faults()]
+    for name in fault or []:
+        if name not in known:
+            _fail(f"--fault {name!r} is not one of {known}")
+    for name in state or []:
+        if name not in WORK_STATES:
+            _fail(f"--state {name!r} is not one of {WORK_STATES}")
+    path = resolve_recipe(recipe)
+    if not path.is_file():
+        _fail(f"no recipe {recipe!r} ({path} does not exist)")
+    with tempfile.TemporaryDirectory() as tmp:
+        entries = run_matrix(
+            path,
+            Path("recipes/cells/sim.yaml"),
+            Path("recipes/cells/melfa_rv4frl_loopback.yaml"),
+            log_dir or Path(tmp),
+            seed,
+            fault or None,
+            state or None,
+            progress=(lambda e: print(json.dumps(e.as_json()), flush=True)) if json_out else None,
+        )
+    bad = [e for e in entries if not e.verdict.startswith("ok")]
+    if not json_out:
+        t = Table("fault", "state", "met in", "kind", "stop (ms)", "period (ms)", "log", "next",
+                  "verdict", title=f"fault matrix, {path.stem}, seed {seed}")  # fmt: skip
+        for e in entries:
+            stop = "" if e.latency_ms is None else f"{e.latency_ms:.2f} {e.clock}"
+            period = "" if e.period_ms is None else f"{e.period_ms:.1f}"
+            t.add_row(e.fault, e.state, e.detected_in or "-", e.kind or "-", stop, period,
+                      "complete" if e.log_complete else "INCOMPLETE",
+                      "ok" if e.next_ok else "FAILED", e.verdict)  # fmt: skip
+        out.print(t)
+        out.print(f"{len(entries) - len(bad)}/{len(entries)} entries ok")
+    raise typer.Exit(1 if bad else 0)
+
+
+@bench_app.command("fuzz")
+def bench_fuzz(
+    inputs: int = typer.Option(2000, min=1, help="inputs per target"),
+    seed: int = typer.Option(0),
+) -> None:
+    """Seeded fuzzing of recipes, cell configs, run logs, the log index and device replies:
+    per target the inputs tried and what went wrong (tracebacks, absurd input accepted,
+    damaged logs not refused, valid index lines lost). Exit 1 if anything did."""
+    import os
+
+    import numpy as np
+
+    from cell import fuzz
+    from cell.recipe import load_cell, load_recipe
+
+    folder = fuzz.scratch()
+    os.environ["TOUCH2INSERT_KEY_DIR"] = str(folder / "keys")  # never the cell's own key
+    rng = np.random.default_rng(seed)
+    rows = []
+
+    def tally(name: str, results) -> None:
+        results = list(results)
+        bad = [r for r in results if r]
+        rows.append((name, len(results), len(bad), bad[0] if bad else ""))
+
+    recipe_text = Path("recipes/connectors/usb_c.yaml").read_text()
+    tally("recipes", (fuzz.check_yaml_file(raw, rej, load_recipe, folder)
+                      for _, raw, rej in fuzz.yaml_cases(recipe_text, rng, inputs)))  # fmt: skip
+    cell_text = Path("recipes/cells/sim.yaml").read_text()
+    tally("cell configs", (fuzz.check_yaml_file(raw, rej, load_cell, folder)
+                           for label, raw, rej in fuzz.yaml_cases(cell_text, rng, inputs)
+                           if ".params." not in label))  # fmt: skip
+    log = fuzz.sample_log(folder)
+    tally("run logs", (fuzz.check_log(fuzz.mutate_bytes(log, rng)[1], True, folder, log)
+                       for _ in range(inputs)))  # fmt: skip
+    index, lines = fuzz.sample_index(folder / "index-src")
+    tally("log index", (fuzz.check_index(fuzz.mutate_bytes(index, rng)[1], folder / "idx", lines)
+                        for _ in range(inputs)))  # fmt: skip
+    tally("device replies", (fuzz.check_device_reply(raw)
+                             for _, raw in fuzz.device_reply_cases(rng, inputs)))  # fmt: skip
+    fuzz.shutil_rm(folder)
+    t = Table("target", "inputs", "problems", "first problem", title=f"fuzzing, seed {seed}")
+    for name, n, bad, first in rows:
+        t.add_row(name, str(n), str(bad), first[:80])
+    out.print(t)
+    raise typer.Exit(1 if any(bad for _, _, bad, _ in rows) else 0)
+
+
+@bench_app.command("soak")
+def bench_soak(
+    cycles: int = typer.Option(1000, min=1, help="cycles to run"),
+    recipe: str = typer.Option("usb_c", help="connector recipe file or name"),
+    seed: int = typer.Option(0),
+    estimator: str | None = typer.Option(None, help="estimator plugin (default: the cell's)"),
+    log_dir: Path | None = typer.Option(None, help="keep the logs here (default: a temp dir)"),
+) -> None:
+    """Run many cycles on the simulated cell in one process: success count, and the resident
+    memory at the start, every 10 % and at the end (a leak shows as a rising line)."""
+    import resource
+    import tempfile
+
+    from cell.runner import Runner, resolve_recipe
+
+    def rss_mb() -> float:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+    with tempfile.TemporaryDirectory() as tmp:
+        runner = Runner(resolve_recipe(recipe), Path("recipes/cells/sim.yaml"), seed, estimator,
+                        log_dir or Path(tmp))  # fmt: skip
+        marks = [("start", 0, rss_mb())]
+        ok = 0
+        try:
+            for i, res in enumerate(runner.run(cycles), 1):
+                ok += res.outcome == "success"
+                if i % max(1, cycles // 10) == 0 or i == cycles:
+                    marks.append((f"cycle {i}", ok, rss_mb()))
+        finally:
+            runner.close()
+    t = Table("after", "successes", "resident memory (MB)", title=f"soak: {cycles} cycles")
+    for label, n, mb in marks:
+        t.add_row(label, str(n), f"{mb:.0f}")
+    out.print(t)
+    out.print(f"success {ok}/{cycles}; memory {marks[0][2]:.0f} -> {marks[-1][2]:.0f} MB")
+    raise typer.Exit(0 if ok == cycles else 1)
+
+
 logs_app = typer.Typer(help="List, summarise, verify and repair run logs.", no_args_is_help=True)
 app.add_typer(logs_app, name="logs")
 

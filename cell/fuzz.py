@@ -257,3 +257,33 @@ def check_device_reply(raw: bytes) -> str:
 def scratch() -> Path:
     """A fresh scratch folder for one fuzz run."""
     return Path(tempfile.mkdtemp(prefix="touch2insert-fuzz-"))
+
+
+def sample_log(folder: Path) -> bytes:
+    """A real cycle's finished log (oracle estimator: fast), to damage."""
+    from cell.runner import Runner
+
+    cell_yaml = yaml.safe_load(Path("recipes/cells/sim.yaml").read_text())
+    cell_yaml["estimator"] = {"plugin": "oracle", "params": {}}
+    cell_path = folder / "fuzz-cell.yaml"
+    cell_path.write_text(yaml.safe_dump(cell_yaml))
+    runner = Runner("recipes/connectors/usb_c.yaml", cell_path, seed=2, log_dir=folder / "logs")
+    try:
+        return Path(runner.run_cycle(0).log).read_bytes()
+    finally:
+        runner.close()
+
+
+def sample_index(folder: Path, lines: int = 12) -> tuple[bytes, list[bytes]]:
+    """A signed index of ``lines`` synthetic entries, and its lines, to damage."""
+    from cell import logindex
+
+    for i in range(lines):
+        logindex.append(
+            folder,
+            {"run_id": f"r{i}", "start": "2026-12-01T00:00:00+00:00", "end": "", "recipe": "usb_c",
+             "recipe_hash": "", "outcome": "failed" if i % 3 else "success", "cause": "x",
+             "file": f"r{i}.mcap", "sha256": "0" * 64},
+        )  # fmt: skip
+    raw = (folder / logindex.INDEX_NAME).read_bytes()
+    return raw, raw.split(b"\n")[:-1]

@@ -121,6 +121,9 @@ class Runner:
         self.loopback = None  # plugins.simulators.loopback_cell.LoopbackCell, or None
         self.declared_cell = self.cell
         self.last_record = None  # the last cycle's CycleRecord (states, frames, insertion)
+        #: callables ``(cycle, state)`` told of every state a cycle enters (fault drivers,
+        #: status displays); they run on the cycle's thread, after the state is logged
+        self.observers: list = []
         f = self.cell.frames
         if self.cell.loopback is not None:
             from plugins.simulators.loopback_cell import LoopbackCell
@@ -203,6 +206,7 @@ class Runner:
                 Plugins(self.sensor, self.robot, self.estimator, logger),
                 self.world,
                 self.estop,
+                tuple(self.observers),
             ).run()
         finally:
             logger.close_cycle()

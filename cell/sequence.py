@@ -165,11 +165,14 @@ class Cycle:
         plugins: Plugins,
         world: Any = None,
         estop: EStop | None = None,
+        observers: tuple = (),
     ):
         self.recipe, self.cell, self.p, self.world = recipe, cell, plugins, world
         self.frames = cell.frames
         self.record = CycleRecord()
         self.estop = estop if estop is not None else EStop()
+        #: callables ``(cycle, state)`` told of every state entered, once it is logged
+        self.observers = tuple(observers)
         self._t0 = time.perf_counter()
         self.machine = Machine(
             model=self,
@@ -191,6 +194,8 @@ class Cycle:
         self.p.logger.state(self.now(), source, self.state, event.event.name)
         if TRACE_STATES:  # after the transition is durable in the log (crash tests read this)
             print(f"state: {self.state}", file=sys.stderr, flush=True)
+        for observe in self.observers:
+            observe(self, self.state)
 
     def _log_pose(self) -> None:
         pose, z = self.p.robot.pose()

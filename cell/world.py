@@ -6,6 +6,7 @@ simulated state sleeps on wall-clock time.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,11 +27,23 @@ class SimWorld:
     peg_in_gripper: SE2 | None = None  # T_ee_p while grasped
     peg_in_jig: bool = True
     clock_s: float = 0.0
-    faults: dict[str, str] = field(default_factory=dict)  # injected faults by plugin role
+    #: injected faults by plugin role ("sensor", "robot", "grasp"), and the simulated
+    #: conditions "sensor_stall" (frames stop coming) and "obstruction_n" (debris in the hole
+    #: resisting the insertion by that many N)
+    faults: dict[str, str] = field(default_factory=dict)
+    #: (simulated time s, callback): run once when the clock reaches the time (fault drivers)
+    alarms: list[tuple[float, Callable[[], None]]] = field(default_factory=list)
 
     def advance(self, seconds: float) -> float:
-        """Advance the simulated clock; returns the new time (s)."""
-        self.clock_s += seconds
+        """Advance the simulated clock, firing the alarms it passes at their own time (the
+        clock reads the alarm's time inside its callback); returns the new time (s)."""
+        end = self.clock_s + seconds
+        while self.alarms and min(a[0] for a in self.alarms) <= end:
+            alarm = min(self.alarms, key=lambda a: a[0])
+            self.alarms.remove(alarm)
+            self.clock_s = max(self.clock_s, alarm[0])
+            alarm[1]()
+        self.clock_s = end
         return self.clock_s
 
     def T_w_sensor(self) -> SE2:

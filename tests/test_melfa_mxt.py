@@ -64,3 +64,24 @@ def test_controller_that_stops_answering_times_out_then_is_down(sim):
             robot.move(300, 0, 400, 180, 0, 180)
     with pytest.raises(DeviceError, match="robot down"):
         robot.move(300, 0, 400, 180, 0, 180)
+
+
+def test_a_late_reply_is_skipped_by_its_ccount_and_never_shifts_the_replies():
+    from plugins.devices.melfa_mxt import MelfaRealtime
+    from plugins.simulators.melfa_mxt import MelfaSimulator
+
+    sim = MelfaSimulator()
+    arm = MelfaRealtime("127.0.0.1", sim.port, "CR800")
+    try:
+        arm.connect()
+        sim.late_replies = 1
+        with pytest.raises(DeviceTimeoutError):
+            arm.move(301.0, 0.0, 400.0, 180.0, 0.0, 180.0)
+        assert arm.move(302.0, 0.0, 400.0, 180.0, 0.0, 180.0)[0] == pytest.approx(302.0)
+        time.sleep(0.05)  # the late reply to the first move is waiting in the socket now
+        pose = arm.move(303.0, 0.0, 400.0, 180.0, 0.0, 180.0)
+        assert pose[0] == pytest.approx(303.0)  # this move's reply, not the stale one
+        assert arm.late_total == 1
+    finally:
+        arm.close()
+        sim.close()

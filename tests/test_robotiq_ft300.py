@@ -92,3 +92,18 @@ def test_unplugged_adapter_is_a_device_error(sim):
     with pytest.raises(DeviceError):
         for _ in range(5):
             ft.wrench()
+
+
+def test_a_reconnect_after_bad_frames_starts_clean_and_streams_again(sim):
+    ft = connected(sim)
+    try:
+        sim.mode = "corrupt"
+        with pytest.raises(DeviceError, match="corrupted frames in a row"):
+            poll_for(ft, 1.0)
+        sim.mode = "ok"
+        ft.connect()  # what the robot plugin does between cycles
+        assert ft.parser.bad_frames == 0
+        poll_for(ft, 0.2)
+        assert ft.latest is not None and ft.parser.bad_frames == 0
+    finally:
+        ft.close()

@@ -120,3 +120,32 @@ def test_silence_for_a_second_faults_and_the_keepalive_prevents_it(sim):
     time.sleep(1.3)
     assert quiet.status().fault == 0 and quiet.keepalive_error is None
     quiet.close()
+
+
+def test_one_bad_crc_is_retried_and_the_keepalive_never_stops(sim):
+    g = gripper(sim)
+    try:
+        g.start_keepalive(0.05)
+        sim.corrupt_next = 1
+        assert g.status().fault == 0  # the damaged reply is read again
+        assert g.retried_reads >= 1
+        sim.mode = "corrupt"
+        time.sleep(0.3)  # every poll fails: counted, the thread lives on
+        assert g.keepalive_failures >= 2 and g.keepalive_error
+        sim.mode = "ok"
+        time.sleep(0.3)
+        assert g.keepalive_error is None and g.keepalive_age_s() < 0.3
+    finally:
+        g.close()
+
+
+def test_connect_reactivates_a_gripper_in_a_communication_fault(sim):
+    g = gripper(sim)
+    g.close()
+    sim.fault = 0x09  # left without traffic for over a second
+    g2 = RobotiqGripper(sim.port)
+    try:
+        g2.connect()  # clears it by re-activating, instead of raising on it
+        assert g2.status().fault == 0 and g2.status().activation_state == 3
+    finally:
+        g2.close()

@@ -161,6 +161,19 @@ class MelfaRealtime:
         self.lost = 0
         return pose_from_wire(reply.data)
 
+    def send_hold(self, x_mm, y_mm, z_mm, a_deg, b_deg, c_deg) -> None:
+        """Command the arm to hold at a pose without waiting for the reply (a stop must not
+        wait on a link that may be dead; the reply, if any, is skipped by its CCount)."""
+        if self.sock is None:
+            return
+        self.count += 1
+        packet = MxtPacket(MOVE, POSE, POSE, pose_to_wire(x_mm, y_mm, z_mm, a_deg, b_deg, c_deg))
+        packet.ccount = self.count
+        try:
+            self.sock.sendto(packet.encode(), self.address)
+        except OSError as exc:
+            raise DeviceError(f"MELFA {self.address[0]}:{self.address[1]}: {exc}") from exc
+
     def exchange_null(self) -> tuple[float, ...]:
         """A NULL command: the controller answers with its pose and does not move."""
         return self.exchange(MxtPacket(NULL, 0, POSE))

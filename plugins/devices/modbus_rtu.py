@@ -17,6 +17,11 @@ import serial
 from cell.errors import DeviceError, DeviceTimeoutError
 
 
+class BadReplyError(DeviceError):
+    """A reply arrived but is damaged (torn, bad CRC, or from another slave or function): the
+    line glitched, the device is there; a read may be retried."""
+
+
 def crc16(data: bytes) -> bytes:
     """Modbus CRC-16 (poly 0xA001, init 0xFFFF), low byte first."""
     crc = 0xFFFF
@@ -92,14 +97,14 @@ class ModbusRTU:
                 f"within {self.timeout_s * 1000:.0f} ms"
             )
         if len(reply) < reply_len:
-            raise DeviceError(
+            raise BadReplyError(
                 f"{self.port_name}: torn reply ({len(reply)} of {reply_len} bytes: "
                 f"{reply.hex(' ')})"
             )
         if crc16(reply[:-2]) != reply[-2:]:
-            raise DeviceError(f"{self.port_name}: bad CRC in reply {reply.hex(' ')}")
+            raise BadReplyError(f"{self.port_name}: bad CRC in reply {reply.hex(' ')}")
         if reply[0] != request[0] or reply[1] != request[1]:
-            raise DeviceError(
+            raise BadReplyError(
                 f"{self.port_name}: reply from slave {reply[0]} function {reply[1]} "
                 f"to a request to slave {request[0]} function {request[1]}"
             )

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 
 from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
-from plugins.devices.modbus_rtu import ModbusRTU
+from plugins.devices.modbus_rtu import BadReplyError, ModbusRTU
 
 COMMAND_REGISTER, STATUS_REGISTER = 1000, 2000
 FAULTS = {
@@ -82,6 +82,10 @@ def command_bytes(
     return bytes([action, 0, 0, position, speed, force])
 
 
+#: tries of a status read before a damaged or missing reply counts as a failure
+READ_ATTEMPTS = 3
+
+
 class RobotiqGripper:
     """Activation, moves with object detection, status decoding and faults."""
 
@@ -93,6 +97,7 @@ class RobotiqGripper:
         self._keepalive_stop = threading.Event()
         self.keepalive_error: str | None = None
         self.keepalive_failures = 0
+        self.retried_reads = 0  # status reads repeated after a damaged or missing reply
         self._last_ok = time.monotonic()
 
     def connect(self) -> None:
@@ -150,8 +155,15 @@ class RobotiqGripper:
     def status(self, raise_fault: bool = True) -> GripperStatus:
         """The decoded status; a major fault raises DeviceError unless ``raise_fault`` is
         False (how :meth:`connect` finds a fault to clear)."""
-        with self._lock:
-            data = self.bus.read_registers(self.slave, STATUS_REGISTER, 3)
+        for attempt in range(READ_ATTEMPTS):  # a read is idempotent: a glitch is retried
+            try:
+                with self._lock:
+                    data = self.bus.read_registers(self.slave, STATUS_REGISTER, 3)
+                break
+            except (BadReplyError, DeviceTimeoutError):
+                self.retried_reads += 1
+                if attempt == READ_ATTEMPTS - 1:
+                    raise
         st = GripperStatus.decode(data)
         if raise_fault and st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
             raise DeviceError(f"gripper fault {st.fault:#x}: {st.fault_text()}")

@@ -49,6 +49,8 @@ class ContactParams:
     tilt_stiffness_nmm_per_rad: float = 5000.0
     compliance_center_mm: float = 15.0
     depth_step_mm: float = 0.1
+    #: axial resistance (N) of something in the hole past the lead-in (a simulated fault)
+    obstruction_n: float = 0.0
 
 
 @dataclass
@@ -217,7 +219,7 @@ def simulate_insertion(
     max_force = f_chamfer
     while depth < proc.insertion_depth_mm - 1e-9:
         depth = min(depth + params.depth_step_mm, proc.insertion_depth_mm)
-        f_z = 0.0
+        f_z = params.obstruction_n
         if depth > two_point:
             wall = params.tilt_stiffness_nmm_per_rad * max(0.0, tilt - gap / depth) / depth
             f_z += 2 * mu * wall

@@ -307,9 +307,11 @@ class MelfaCellRobot(Robot):
         return SE2(float(x), float(y), float(c) - self.c_offset_deg), float(z) - self.surface_z_mm
 
     def stop(self) -> None:
-        """Hold where the arm is (one MOVE to the reported pose)."""
+        """Hold where the arm is: one MOVE to the last reported pose, sent at once without
+        waiting for its reply or reconnecting (the controller also stops by itself when its
+        packets stop)."""
         if self._pose is not None:
-            self._exchange(np.array(self._pose[:6]))
+            self.arm.send_hold(*map(float, self._pose[:6]))
 
     # ------------------------------------------------------------------ gripper
     def grasp(self) -> bool:

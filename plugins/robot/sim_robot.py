@@ -9,6 +9,7 @@ object, and reports a lost grasp. Stiffness insertion runs the quasi-static cont
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any
@@ -30,6 +31,10 @@ PARAMS = {
     "grasp_tolerance_mm",
     "real_time",
 }
+
+
+#: seconds each move spends settling at its target (simulated)
+SETTLE_S = 0.2
 
 
 class SimRobot(Robot):
@@ -80,7 +85,7 @@ class SimRobot(Robot):
                 time.sleep(ahead)
 
     def move_to(self, T_w_ee: SE2, z_mm: float) -> SE2:
-        """Travel in control periods (the e-stop is polled after each), then settle 0.2 s."""
+        """Travel, then settle ``SETTLE_S``, in control periods (the e-stop is polled in each)."""
         self._check_fault()
         start, z0 = self.world.T_w_ee, self.world.z_ee_mm
         dist = math.hypot(T_w_ee.x_mm - start.x_mm, T_w_ee.y_mm - start.y_mm)
@@ -101,7 +106,13 @@ class SimRobot(Robot):
                 self.context.estop.check("sim robot: motion stopped")
             self.world.advance(travel_s / steps)
             self._pace(wall0, sim0)
-        self.world.advance(0.2)
+        settle = max(1, round(SETTLE_S / self.control_period_s))
+        for _ in range(settle):  # settling at the target, polled like the travel
+            if self.context.estop.pending:
+                self.world.T_w_ee, self.world.z_ee_mm = T_w_ee, z_mm
+                self.context.estop.check("sim robot: motion stopped")
+            self.world.advance(SETTLE_S / settle)
+            self._pace(wall0, sim0)
         r = self.repeatability_mm
         noise = self.rng.uniform(-r, r, size=2)
         reached = SE2(T_w_ee.x_mm + noise[0], T_w_ee.y_mm + noise[1], T_w_ee.theta_deg)
@@ -161,7 +172,12 @@ class SimRobot(Robot):
             raise GraspLostError("sim gripper: no peg in the gripper at insertion")
         T_w_p = self.world.T_w_ee @ self.world.peg_in_gripper
         T_h_p = self.world.T_w_hole.inverse() @ T_w_p
-        outcome = simulate_insertion(recipe, T_h_p, self.contact)
+        contact = self.contact
+        if "obstruction_n" in self.world.faults:  # SIMULATED FAULT: debris in the hole
+            contact = dataclasses.replace(
+                contact, obstruction_n=float(self.world.faults["obstruction_n"])
+            )
+        outcome = simulate_insertion(recipe, T_h_p, contact)
         trace: list[Wrench] = []
         dt = self.control_period_s
         speed = 5.0  # mm/s during insertion
@@ -170,23 +186,28 @@ class SimRobot(Robot):
         prev_depth = 0.0
         direction = math.atan2(-T_h_p.y_mm, -T_h_p.x_mm)
         for depth, fz, flat in outcome.profile:
-            if self.context.estop.pending:  # stop here: this period's sample is not reached
-                req = self.context.estop.requests[-1]
-                self._wrench = trace[-1] if trace else self._wrench
-                return InsertionResult(
-                    False,
-                    f"emergency stop at {prev_depth:.2f} mm: {req.reason} ({req.source})",
-                    prev_depth,
-                    max((w.fz for w in trace), default=0.0),
-                    trace,
-                    dict(outcome.detail),
-                    stopped_by_estop=True,
-                )
-            t += max(dt, (depth - prev_depth) / speed)
+            segment_s = max(dt, (depth - prev_depth) / speed)
+            periods = max(1, math.ceil(segment_s / dt - 1e-9))
+            for j in range(periods):  # the e-stop is polled once per control period
+                if self.context.estop.pending:
+                    req = self.context.estop.requests[-1]
+                    self._wrench = trace[-1] if trace else self._wrench
+                    here = prev_depth + (depth - prev_depth) * j / periods
+                    return InsertionResult(
+                        False,
+                        f"emergency stop at {here:.2f} mm: {req.reason} ({req.source})",
+                        here,
+                        max((w.fz for w in trace), default=0.0),
+                        trace,
+                        dict(outcome.detail),
+                        stopped_by_estop=True,
+                    )
+                self.world.advance(segment_s / periods)
+                self._pace(wall0, sim0)
+            t += segment_s
             prev_depth = depth
             trace.append(Wrench(t, flat * math.cos(direction), flat * math.sin(direction), fz))
-            self.world.clock_s = t
-            self._pace(wall0, sim0)
+            self.world.clock_s = t  # exactly the sample's time (no rounding drift)
         if trace:
             self._wrench = trace[-1]
         return InsertionResult(

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor, check_params
-from cell.errors import DeviceError
+from cell.errors import DeviceError, DeviceTimeoutError
 from plugins.sensor.heightmap import FAR_MM, part_height_map
 from plugins.sensor.noise import NoiseModel
 
@@ -111,7 +111,15 @@ class TaximSensor(TactileSensor):
         taxim_renderer()
 
     def health(self) -> dict[str, Any]:
-        return {"ok": True, "device": "Taxim GelSight Mini (simulated)", "px_mm": MM_PER_PIXEL}
+        report: dict[str, Any] = {
+            "ok": True,
+            "device": "Taxim GelSight Mini (simulated)",
+            "px_mm": MM_PER_PIXEL,
+        }
+        for fault in ("sensor", "sensor_stall"):
+            if fault in self.world.faults:
+                report.update(ok=False, stream=f"DOWN: {self.world.faults[fault]}")
+        return report
 
     def background(self) -> TactileFrame:
         if self._background is None:
@@ -119,10 +127,24 @@ class TaximSensor(TactileSensor):
         img = self.noise.apply(self._background)
         return TactileFrame(img, MM_PER_PIXEL, self.world.clock_s, None, None)
 
+    def _dwell(self, seconds: float, period_s: float = 0.004) -> None:
+        """Hold the press for ``seconds`` of simulated time, polling the e-stop every
+        ``period_s`` (an e-stop ends the press within one period)."""
+        steps = max(1, round(seconds / period_s))
+        for _ in range(steps):
+            self.context.estop.check("taxim_sim: press interrupted")
+            self.world.advance(seconds / steps)
+        self.context.estop.check("taxim_sim: press interrupted")
+
     def capture(self, kind: str) -> TactileFrame:
         fault = self.world.faults.get("sensor")
         if fault:
             raise DeviceError(f"taxim_sim: {fault}")
+        if "sensor_stall" in self.world.faults:  # waits out its frame timeout, then gives up
+            self.world.advance(1.0)
+            raise DeviceTimeoutError(
+                f"taxim_sim: no frame within 1.0 s ({self.world.faults['sensor_stall']})"
+            )
         T_w_s = self.world.T_w_sensor()
         if kind == "peg":
             T_w_part = self.world.T_w_jig
@@ -135,5 +157,5 @@ class TaximSensor(TactileSensor):
         image, gel, mask = render(hm, self.recipe.process.press_depth_mm)
         gx, gy = gradients(gel, MM_PER_PIXEL)
         truth = SimTruth(gel, gx, gy, mask, T_s_part)
-        self.world.advance(0.5)  # press, settle, grab (simulated seconds)
+        self._dwell(0.5)  # press, settle, grab (simulated seconds)
         return TactileFrame(self.noise.apply(image), MM_PER_PIXEL, self.world.clock_s, kind, truth)

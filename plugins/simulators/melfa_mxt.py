@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import socket
 import threading
-import time
 from collections.abc import Callable
 
 from plugins.devices.melfa_mxt import END, MOVE, POSE, MxtPacket
@@ -56,10 +55,17 @@ class MelfaSimulator:
                 if self.on_pose is not None:
                     self.on_pose(self.pose)
             reply = MxtPacket(pkt.command, 0, POSE, tuple(self.pose), ccount=pkt.ccount)
-            if self.late_replies > 0:
+            if self.late_replies > 0:  # this datagram is delayed on the wire; others are not
                 self.late_replies -= 1
-                time.sleep(0.02)
+                threading.Timer(0.02, self._send_quietly, (reply.encode(), peer)).start()
+                continue
             self.sock.sendto(reply.encode(), peer)
+
+    def _send_quietly(self, data: bytes, peer) -> None:
+        try:
+            self.sock.sendto(data, peer)
+        except OSError:  # closed meanwhile
+            pass
 
     def close(self) -> None:
         self._stop = True
