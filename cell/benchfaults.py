@@ -54,9 +54,10 @@ class MatrixCell:
     detected_in: str  # the state the cycle went safe in ("" if the cycle did not meet it)
     kind: str
     cause: str
-    latency_ms: float | None
+    latency_ms: float | None  # on ``clock``
     period_ms: float | None
     clock: str
+    wall_ms: float | None  # the same stop on the wall clock
     log_complete: bool
     next_ok: bool
     verdict: str
@@ -149,8 +150,12 @@ def _safe_record(log_path: str) -> tuple[dict | None, bool, list[str]]:
     return (safe[-1].json() if safe else None), log.complete, states
 
 
-def _run_cell(runner: Runner, fault: Fault, state: str, cycle: int) -> tuple[MatrixCell, int]:
-    """One matrix entry from cycle number ``cycle``; returns it and the next cycle number."""
+def _run_cell(
+    runner: Runner, fault: Fault, state: str, cycle: int, clock: str = "wall"
+) -> tuple[MatrixCell, int]:
+    """One matrix entry from cycle number ``cycle``; returns it and the next cycle number.
+    ``clock`` is the real cell's latency clock: "wall", or "cpu" (the cycle thread's CPU
+    time: the cell's own work between detection and stop, whatever else the machine runs)."""
     fired = {"done": False}
 
     def observer(_cycle, entered: str) -> None:
@@ -188,7 +193,7 @@ def _run_cell(runner: Runner, fault: Fault, state: str, cycle: int) -> tuple[Mat
     latency = period = None
     kind = (safe or {}).get("kind", "") if detected else ""
     if detected and safe is not None:
-        key = "stop_latency_sim_ms" if runner.world is not None else "stop_latency_wall_ms"
+        key = "stop_latency_sim_ms" if runner.world is not None else f"stop_latency_{clock}_ms"
         latency, period = safe.get(key), safe.get("control_period_ms")
     problems = []
     stop_kinds = ("emergency_stop", "controlled_stop")
@@ -217,7 +222,8 @@ def _run_cell(runner: Runner, fault: Fault, state: str, cycle: int) -> tuple[Mat
             first.cause if detected else "",
             latency,
             period,
-            "sim" if runner.world is not None else "wall",
+            "sim" if runner.world is not None else clock,
+            (safe or {}).get("stop_latency_wall_ms") if detected else None,
             complete,
             after.outcome == "success",
             "; ".join(problems) if problems else verdict,
@@ -253,8 +259,10 @@ def run_matrix(
     only: list[str] | None = None,
     states: list[str] | None = None,
     progress: Callable[[MatrixCell], None] | None = None,
+    clock: str = "wall",
 ) -> list[MatrixCell]:
-    """Run the matrix (``only`` some faults, ``states`` some states); one entry per pair."""
+    """Run the matrix (``only`` some faults, ``states`` some states); one entry per pair.
+    ``clock`` as in :func:`_run_cell`."""
     chosen = [f for f in faults() if not only or f.name in only]
     wanted = states or WORK_STATES
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -279,7 +287,7 @@ def run_matrix(
             cycle = 0
             for fault in rows:
                 for state in wanted:
-                    entry, cycle = _run_cell(runner, fault, state, cycle)
+                    entry, cycle = _run_cell(runner, fault, state, cycle, clock)
                     out.append(entry)
                     if progress is not None:
                         progress(entry)

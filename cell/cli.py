@@ -587,6 +587,9 @@ def bench_faults(
     seed: int = typer.Option(0),
     log_dir: Path | None = typer.Option(None, help="keep the cycles' logs here"),
     json_out: bool = typer.Option(False, "--json", help="one JSON object per entry"),
+    clock: str = typer.Option(
+        "wall", help="loopback stop latency clock: wall, or cpu (the cycle thread's own work)"
+    ),
 ) -> None:
     """The fault matrix: each fault injected as the cycle enters each working state, on the
     simulated cell and on the loopback cell (real protocols). Per entry: where it was met,
@@ -605,6 +608,8 @@ def bench_faults(
     for name in state or []:
         if name not in WORK_STATES:
             _fail(f"--state {name!r} is not one of {WORK_STATES}")
+    if clock not in ("wall", "cpu"):
+        _fail(f"--clock must be wall or cpu, not {clock!r}")
     path = resolve_recipe(recipe)
     if not path.is_file():
         _fail(f"no recipe {recipe!r} ({path} does not exist)")
@@ -618,15 +623,18 @@ def bench_faults(
             fault or None,
             state or None,
             progress=(lambda e: print(json.dumps(e.as_json()), flush=True)) if json_out else None,
+            clock=clock,
         )
     bad = [e for e in entries if not e.verdict.startswith("ok")]
     if not json_out:
-        t = Table("fault", "state", "met in", "kind", "stop (ms)", "period (ms)", "log", "next",
-                  "verdict", title=f"fault matrix, {path.stem}, seed {seed}")  # fmt: skip
+        title = f"fault matrix, {path.stem}, seed {seed}"
+        t = Table("fault", "state", "met in", "kind", "stop (ms)", "wall (ms)", "period (ms)",
+                  "log", "next", "verdict", title=title)  # fmt: skip
         for e in entries:
             stop = "" if e.latency_ms is None else f"{e.latency_ms:.2f} {e.clock}"
+            wall = "" if e.wall_ms is None else f"{e.wall_ms:.2f}"
             period = "" if e.period_ms is None else f"{e.period_ms:.1f}"
-            t.add_row(e.fault, e.state, e.detected_in or "-", e.kind or "-", stop, period,
+            t.add_row(e.fault, e.state, e.detected_in or "-", e.kind or "-", stop, wall, period,
                       "complete" if e.log_complete else "INCOMPLETE",
                       "ok" if e.next_ok else "FAILED", e.verdict)  # fmt: skip
         out.print(t)

@@ -50,6 +50,14 @@ class EmergencyStop(CellError):
         self.request = request
 
 
+class ForceLimitError(CellError):
+    """The insertion's axial force exceeded the recipe's force limit."""
+
+
+class InsertionFailed(CellError):
+    """The insertion did not reach its depth (missed the chamfer, wedged, jammed)."""
+
+
 class CycleTimeout(CellError):
     """A state exceeded its time budget."""
 

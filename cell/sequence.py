@@ -31,7 +31,9 @@ from cell.errors import (
     DeviceTimeoutError,
     EmergencyStop,
     EstimationError,
+    ForceLimitError,
     GraspLostError,
+    InsertionFailed,
     PluginError,
 )
 from cell.estop import EStop
@@ -88,14 +90,6 @@ def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
     return centre
 
 
-class ForceLimitError(CellError):
-    """The insertion's axial force exceeded the recipe's force limit."""
-
-
-class InsertionFailed(CellError):
-    """The insertion did not reach its depth (missed, wedged, jammed)."""
-
-
 def failure_kind(exc: BaseException) -> str:
     """The failure's kind, one word the fault matrix, the audit and the stats can group on."""
     if isinstance(exc, EmergencyStop):
@@ -126,6 +120,22 @@ def mermaid_diagram() -> str:
             lines.append(f"    {s} --> {t['dest']}: {t['trigger']}")
     lines += ["    done --> [*]", "    aborted --> [*]"]
     return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True)
+class _Detected:
+    """When the cycle caught a failure: wall (monotonic), thread CPU and simulated s."""
+
+    wall_s: float
+    cpu_s: float
+    sim_s: float | None
+
+
+@dataclass(frozen=True)
+class _Stopped(_Detected):
+    """When the robot's stop returned, on the same clocks, and its error if it failed."""
+
+    error: str = ""
 
 
 @dataclass
@@ -365,30 +375,41 @@ class Cycle:
         self._retract()
         self._log_pose()
 
-    def _safe(self, kind: str, detail: str, detected_wall_s: float) -> None:
-        """Stop, retract, release; each step is tried even if an earlier one fails. The time
-        from detection (an e-stop: its request) to the robot's stop is logged on
-        ``/cell/safe``. A new e-stop request during the retract forces the stop: the arm
-        holds where it is and the part stays in the gripper."""
-        estop_kind = kind in ("emergency_stop", "controlled_stop")
+    def _stop_now(self) -> _Stopped:
+        """The safe state's first act, before anything is logged: stop the robot. Returns
+        when it stopped on each clock (wall, thread CPU, simulated). Every stop request so far
+        is taken over: only a new one interrupts the retract."""
         self.estop.begin_safe()
-        sim0 = self.now() if self.world is not None else None
         try:
             self.p.robot.stop()
+            error = ""
         except Exception as exc:  # the safe state must not raise
-            self.p.logger.event(self.now(), "error", f"safe: stop failed: {exc}")
-        stopped_wall, stopped_sim = time.monotonic(), (
-            self.now() if self.world is not None else None
+            error = str(exc)
+        return _Stopped(
+            time.monotonic(),
+            time.thread_time(),
+            self.now() if self.world is not None else None,
+            error,
         )
+
+    def _safe(self, kind: str, detail: str, detected: _Detected, stopped: _Stopped) -> None:
+        """Retract and release after :meth:`_stop_now`; each step is tried even if an earlier
+        one fails. The time from detection (an e-stop: its request) to the robot's stop is
+        logged on ``/cell/safe``: wall clock, the cycle thread's CPU time (the cell's own
+        work, whatever else the machine runs) and, in simulation, the simulated clock. A new
+        e-stop request during the retract forces the stop: the arm holds where it is and the
+        part stays in the gripper."""
+        if stopped.error:
+            self.p.logger.event(self.now(), "error", f"safe: stop failed: {stopped.error}")
+        estop_kind = kind in ("emergency_stop", "controlled_stop")
         period_s = float(getattr(self.p.robot, "control_period_s", 0.0) or 0.0)
         if estop_kind and self.estop.first is not None:
-            lat = self.estop.latency(stopped_wall, stopped_sim)
-            req = self.estop.requests[-1]
-            source = req.source
+            lat = self.estop.latency(stopped.wall_s, stopped.sim_s)
+            source = self.estop.requests[-1].source
         else:
-            lat = {"wall_s": stopped_wall - detected_wall_s}
-            if sim0 is not None and stopped_sim is not None:
-                lat["sim_s"] = stopped_sim - sim0
+            lat = {"wall_s": stopped.wall_s - detected.wall_s}
+            if detected.sim_s is not None and stopped.sim_s is not None:
+                lat["sim_s"] = stopped.sim_s - detected.sim_s
             source = "cycle"
         forced = False
         for label, action in (("retract", self._retract), ("release", self.p.robot.release)):
@@ -409,6 +430,7 @@ class Cycle:
             "source": source,
             "detail": detail,
             "stop_latency_wall_ms": 1000.0 * lat["wall_s"],
+            "stop_latency_cpu_ms": 1000.0 * (stopped.cpu_s - detected.cpu_s),
             "control_period_ms": 1000.0 * period_s,
             "forced": forced,
         }
@@ -448,7 +470,10 @@ class Cycle:
                     )
                 self.trigger(trigger or result)
         except Exception as exc:  # every failure ends in the safe state, cause logged
-            self._enter_safe(exc, time.monotonic())
+            detected = _Detected(
+                time.monotonic(), time.thread_time(), self.now() if self.world else None
+            )
+            self._enter_safe(exc, detected, self._stop_now())
             return self.record
         if self.estop.pending:  # after the part was inserted and the arm retracted
             req = self.estop.requests[-1]
@@ -465,7 +490,7 @@ class Cycle:
         )
         return self.record
 
-    def _enter_safe(self, exc: Exception, detected_wall_s: float) -> None:
+    def _enter_safe(self, exc: Exception, detected: _Detected, stopped: _Stopped) -> None:
         r = self.record
         r.failed_state = self.state
         r.failure_kind = failure_kind(exc)
@@ -478,7 +503,7 @@ class Cycle:
         self.p.logger.event(self.now(), "error", cause)
         if self.state in ("idle", *WORK_STATES):
             self.fault()
-        self._safe(r.failure_kind, cause, detected_wall_s)
+        self._safe(r.failure_kind, cause, detected, stopped)
         self.secured()
         r.outcome = "failed"
         self.p.logger.outcome(

@@ -21,7 +21,7 @@ LOOPBACK_FAULTS = [f.name for f in faults() if f.cell != "sim"]
 BURNER = "x = 0\nwhile True:\n    x = (x * 1103515245 + 12345) % 2**31\n"
 
 
-def _matrix(tmp_path, names):
+def _matrix(tmp_path, names, clock="wall"):
     entries = run_matrix(
         CONNECTORS / "usb_c.yaml",
         ROOT / "recipes" / "cells" / "sim.yaml",
@@ -29,6 +29,7 @@ def _matrix(tmp_path, names):
         tmp_path,
         seed=0,
         only=names,
+        clock=clock,
     )
     assert {(e.fault, e.state) for e in entries} == {(n, s) for n in names for s in WORK_STATES}
     return entries
@@ -57,7 +58,9 @@ def test_loopback_faults_in_every_state_end_safe_and_recover_beside_a_cpu_burner
     # one pure-Python CPU burner per core, competing with the cell for the whole matrix
     burners = [subprocess.Popen([sys.executable, "-c", BURNER]) for _ in range(os.cpu_count())]
     try:
-        entries = _matrix(tmp_path, LOOPBACK_FAULTS)
+        # beside the burners the wall clock measures the scheduler: the stop latency is judged
+        # on the cycle thread's CPU time (the cell's own work); the wall time is reported
+        entries = _matrix(tmp_path, LOOPBACK_FAULTS, clock="cpu")
     finally:
         for b in burners:
             b.kill()

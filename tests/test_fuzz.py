@@ -111,3 +111,16 @@ def test_junk_device_replies_raise_device_errors_only():
     cases = fuzz.device_reply_cases(np.random.default_rng(23), DEVICE_CASES)
     bad = [f"{label}: {why}" for label, raw in cases if (why := fuzz.check_device_reply(raw))]
     assert not bad, "; ".join(bad[:8])
+
+
+def test_the_audit_command_refuses_damaged_logs_in_one_line_with_exit_2(tmp_path, finished_log):
+    from tests.test_cli import cell
+
+    rng = np.random.default_rng(29)
+    for i in range(6):
+        label, raw = fuzz.mutate_bytes(finished_log, rng)
+        path = tmp_path / f"damaged{i}.mcap"
+        path.write_bytes(raw)
+        proc = cell("audit", path)
+        assert proc.returncode == 2, f"{label}: {proc.returncode} {proc.stdout}{proc.stderr}"
+        assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr, label

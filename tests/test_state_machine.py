@@ -186,3 +186,25 @@ def test_diagram_lists_every_state():
     assert text.startswith("stateDiagram-v2")
     for state in STATES:
         assert state in text
+
+
+def test_a_second_estop_during_the_safe_retract_forces_the_stop(tmp_path):
+    runner = Runner(CONNECTORS / "usb_c.yaml", SIM_CELL, seed=0, log_dir=tmp_path)
+    world = runner.world
+
+    def observer(cycle, state):
+        if state == "touch":  # while the gel is pressed on the hole (z = 0)
+            world.alarms.append((world.clock_s + 0.6, lambda: runner.estop.request("test", "one")))
+        elif state == "safe":  # while it retracts 50 mm at 250 mm/s: the operator presses again
+            world.alarms.append((world.clock_s + 0.05, lambda: runner.estop.request("test", "two")))
+
+    runner.observers.append(observer)
+    result = runner.run_cycle(0)
+    assert_safe_ending(result, "touch", "one (test)")
+    log = read_log(result.log)
+    safe = log.topic("/cell/safe")[-1].json()
+    assert safe["forced"] and safe["kind"] == "emergency_stop"
+    assert safe["stop_latency_sim_ms"] <= safe["control_period_ms"] + 1e-9
+    assert 0 < runner.world.z_ee_mm < 0.5 * runner.cell.frames.safe_height_mm  # held mid-way
+    messages = [m.data for m in log.topic("/cell/log")]
+    assert any(b"retract interrupted, stop forced" in m for m in messages)
