@@ -9,11 +9,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 from shapely.geometry.base import BaseGeometry
 
 from cell import geometry
@@ -29,8 +37,20 @@ PositiveMm = Annotated[float, Field(gt=0, le=MAX_MM)]
 NonNegativeMm = Annotated[float, Field(ge=0, le=MAX_MM)]
 CoordinateMm = Annotated[float, Field(ge=-MAX_MM, le=MAX_MM)]
 PointMm = Annotated[list[CoordinateMm], Field(min_length=2, max_length=2)]
-#: a name that is also a file name: letters, digits, ``_``, ``-`` and inner dots, no path
-SafeName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$", max_length=64)]
+_NAME = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")
+
+
+def _file_name(value: str) -> str:
+    if not _NAME.fullmatch(value) or len(value) > 64:
+        raise ValueError(
+            "must be a name that is also a file name: up to 64 letters, digits, '_', '-' and "
+            "inner dots, no path"
+        )
+    return value
+
+
+#: a name that is also a file name (run ids and log files are made of it): no path
+SafeName = Annotated[str, AfterValidator(_file_name)]
 #: the largest force (N) a recipe may allow: the wrist F/T sensors' range (Robotiq FT 300)
 MAX_FORCE_N = 300.0
 #: the most bytes, nested levels and alias expansions a recipe or cell file may have

@@ -3,12 +3,10 @@ damaged logs refused in one line, a damaged index repaired without losing a vali
 
 from __future__ import annotations
 
-import shutil
-
 import numpy as np
 import pytest
 
-from cell import fuzz, logindex
+from cell import fuzz
 from cell.recipe import load_cell, load_recipe
 from cell.runner import Runner
 from tests.conftest import CONNECTORS, SIM_CELL
@@ -86,24 +84,13 @@ def test_damaged_interrupted_logs_never_crash_the_audit(tmp_path, finished_log):
 
 
 def test_damaged_indexes_never_crash_and_repair_keeps_every_intact_line(tmp_path):
-    src = tmp_path / "src"
-    for i in range(12):
-        logindex.append(
-            src,
-            {"run_id": f"r{i}", "start": "2026-12-01T00:00:00+00:00", "end": "", "recipe": "usb_c",
-             "recipe_hash": "", "outcome": "failed" if i % 3 else "success", "cause": "x",
-             "file": f"r{i}.mcap", "sha256": "0" * 64},
-        )  # fmt: skip
-    raw = (src / logindex.INDEX_NAME).read_bytes()
-    lines = raw.split(b"\n")[:-1]
+    raw, lines = fuzz.sample_index(tmp_path / "src")
     rng = np.random.default_rng(19)
     bad = []
     for i in range(INDEX_CASES):
         label, damaged = fuzz.mutate_bytes(raw, rng)
-        folder = tmp_path / f"case{i % 4}"
-        if why := fuzz.check_index(damaged, folder, lines):
+        if why := fuzz.check_index(damaged, tmp_path / f"case{i % 4}", lines):
             bad.append(f"{label}: {why}")
-    shutil.rmtree(src)
     assert not bad, f"{len(bad)} of {INDEX_CASES}: " + "; ".join(bad[:8])
 
 
