@@ -887,6 +887,9 @@ def logs_repair(
         False, "--index", help="rewrite the folder's damaged index (--log-dir)"
     ),
     log_dir: Path = typer.Option(Path("logs"), help="log folder, for --index"),
+    adopt_unsigned: bool = typer.Option(
+        False, help="with --index: keep and sign lines written before indexes were signed"
+    ),
 ) -> None:
     """Rewrite interrupted logs into fully indexed files; index finished logs the index misses;
     with --index, rewrite a damaged index keeping every valid line (the others are set aside
@@ -902,7 +905,7 @@ def logs_repair(
     if index:
         if not log_dir.is_dir():
             _fail(f"{log_dir}: no such log folder")
-        rep = logindex.repair(log_dir)
+        rep = logindex.repair(log_dir, adopt_unsigned)
         for line in rep.rejected:
             err.print(f"set aside {line}", highlight=False, markup=False)
         out.print(

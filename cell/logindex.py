@@ -269,10 +269,13 @@ class RepairReport:
     indexed: list[str]
 
 
-def repair(log_dir: Path) -> RepairReport:
+def repair(log_dir: Path, adopt_unsigned: bool = False) -> RepairReport:
     """Rewrite a damaged index: keep every valid line (re-chained and re-signed, in order), set
     the others aside in ``index.rejected.jsonl`` with their line number and why, and index
-    complete logs no line lists. The new index replaces the old one atomically."""
+    complete logs no line lists. The new index replaces the old one atomically.
+
+    A line with no signature at all (written before indexes were signed) is kept only with
+    ``adopt_unsigned``: signing it vouches for it, which only its operator can decide."""
     path = log_dir / INDEX_NAME
     problems: list[Problem] = []
     kept: list[dict[str, Any]] = []
@@ -281,7 +284,9 @@ def repair(log_dir: Path) -> RepairReport:
         entry, why = damage(raw)
         if entry is not None and entry["hash"] != line_hash(entry):
             entry, why = None, "edited (hash does not match its content)"
-        if entry is not None and not logkey.verify(entry["hash"], entry.get("mac")):
+        adopted = adopt_unsigned and entry is not None and "mac" not in entry
+        signed = entry is not None and logkey.verify(entry["hash"], entry.get("mac"))
+        if entry is not None and not (signed or adopted):
             entry, why = None, "not signed by this cell's key"
         if entry is None:
             if raw.strip():

@@ -100,3 +100,20 @@ def test_an_index_that_is_a_folder_is_reported(tmp_path):
     (tmp_path / logindex.INDEX_NAME).mkdir()
     assert logindex.read(tmp_path) == []
     assert [p.what for p in logindex.verify(tmp_path)] == ["not a file"]
+
+
+def test_lines_from_before_signing_are_adopted_only_when_asked(tmp_path):
+    legacy = []
+    prev = logindex.GENESIS
+    for i in range(3):  # what an index written before signing holds: chained, no mac
+        line = dict(_entry(i), prev=prev)
+        line["hash"] = logindex.line_hash(line)
+        legacy.append(json.dumps(line) + "\n")
+        prev = line["hash"]
+    path = tmp_path / logindex.INDEX_NAME
+    path.write_text("".join(legacy))
+    assert sum("not signed" in w for w in _whats(tmp_path)) == 3
+    assert logindex.repair(tmp_path).kept == 0  # never signed silently
+    path.write_text("".join(legacy))
+    assert logindex.repair(tmp_path, adopt_unsigned=True).kept == 3
+    assert _whats(tmp_path) == []
