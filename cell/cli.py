@@ -656,6 +656,7 @@ def bench_fuzz(
 
     from cell import fuzz
     from cell.recipe import load_cell, load_recipe
+    from plugins.devices import reply_fuzz
 
     folder = fuzz.scratch()
     os.environ["TOUCH2INSERT_KEY_DIR"] = str(folder / "keys")  # never the cell's own key
@@ -680,8 +681,8 @@ def bench_fuzz(
     index, lines = fuzz.sample_index(folder / "index-src")
     tally("log index", (fuzz.check_index(fuzz.mutate_bytes(index, rng)[1], folder / "idx", lines)
                         for _ in range(inputs)))  # fmt: skip
-    tally("device replies", (fuzz.check_device_reply(raw)
-                             for _, raw in fuzz.device_reply_cases(rng, inputs)))  # fmt: skip
+    tally("device replies", (reply_fuzz.check_device_reply(raw)
+                             for _, raw in reply_fuzz.device_reply_cases(rng, inputs)))  # fmt: skip
     fuzz.shutil_rm(folder)
     t = Table("target", "inputs", "problems", "first problem", title=f"fuzzing, seed {seed}")
     for name, n, bad, first in rows:

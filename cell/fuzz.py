@@ -1,8 +1,9 @@
-"""Seeded, bounded fuzzers of what the cell reads: recipes, cell configs, run logs, the log
-index and device replies. Each ``*_cases`` generator yields (label, input, must_reject); each
-``check_*`` runs one input and returns "" when the cell handled it, else what went wrong (a
-traceback's type, an absurd input accepted, an error message pages long). Shared by the test
-suite (a few thousand inputs) and ``cell bench fuzz`` (as many as asked).
+"""Seeded, bounded fuzzers of what the cell reads: recipes, cell configs, run logs and the log
+index (device replies: :mod:`plugins.devices.reply_fuzz`). Each ``*_cases`` generator yields
+(label, input, must_reject); each ``check_*`` runs one input and returns "" when the cell
+handled it, else what went wrong (a traceback's type, an absurd input accepted, an error
+message pages long). Shared by the test suite (a few thousand inputs) and ``cell bench fuzz``
+(as many as asked).
 """
 
 from __future__ import annotations
@@ -214,44 +215,6 @@ def shutil_rm(folder: Path) -> None:
     import shutil
 
     shutil.rmtree(folder, ignore_errors=True)
-
-
-def device_reply_cases(rng: np.random.Generator, n: int) -> Iterator[tuple[str, bytes]]:
-    """Random and damaged device replies: junk of every length, and mutated valid frames."""
-    from plugins.devices import modbus_rtu, robotiq_ft300
-
-    valid = [
-        modbus_rtu.frame(9, bytes([0x04, 0x06]) + bytes(6)),
-        robotiq_ft300.encode_frame(1.0, -2.0, 3.0, 0.1, 0.2, 0.3),
-    ]
-    for i in range(n):
-        if i % 2:
-            size = int(rng.integers(0, 80))
-            yield "junk", rng.integers(0, 256, size, dtype=np.uint8).tobytes()
-        else:
-            label, raw = mutate_bytes(valid[int(rng.integers(len(valid)))], rng)
-            yield label, raw
-
-
-def check_device_reply(raw: bytes) -> str:
-    """Feed one reply to every decoder; "" unless one raised something but DeviceError."""
-    from cell.errors import DeviceError
-    from plugins.devices.melfa_mxt import MxtPacket
-    from plugins.devices.robotiq_ft300 import StreamParser
-    from plugins.devices.robotiq_gripper import GripperStatus
-
-    for name, decode in (
-        ("MXT", MxtPacket.decode),
-        ("2F status", GripperStatus.decode),
-        ("FT 300 stream", lambda b: StreamParser().feed(b, 0.0)),
-    ):
-        try:
-            decode(raw)
-        except DeviceError:
-            pass
-        except Exception as exc:  # noqa: BLE001
-            return f"{name}: traceback: {type(exc).__name__}: {str(exc)[:200]}"
-    return ""
 
 
 def scratch() -> Path:

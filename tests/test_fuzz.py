@@ -9,6 +9,7 @@ import pytest
 from cell import fuzz
 from cell.recipe import load_cell, load_recipe
 from cell.runner import Runner
+from plugins.devices import reply_fuzz
 from tests.conftest import CONNECTORS, SIM_CELL
 from tests.helpers import cell_copy
 
@@ -95,8 +96,8 @@ def test_damaged_indexes_never_crash_and_repair_keeps_every_intact_line(tmp_path
 
 
 def test_junk_device_replies_raise_device_errors_only():
-    cases = fuzz.device_reply_cases(np.random.default_rng(23), DEVICE_CASES)
-    bad = [f"{label}: {why}" for label, raw in cases if (why := fuzz.check_device_reply(raw))]
+    cases = reply_fuzz.device_reply_cases(np.random.default_rng(23), DEVICE_CASES)
+    bad = [f"{label}: {why}" for label, raw in cases if (why := reply_fuzz.check_device_reply(raw))]
     assert not bad, "; ".join(bad[:8])
 
 
