@@ -197,10 +197,8 @@ def check_index(raw: bytes, folder: Path, valid_lines: list[bytes]) -> str:
         logindex.verify(folder, check_files=False)
         logquery.stats(folder)
         logquery.select(folder, failed=True, since="2026-01-01")
-        survivors = sum(
-            line in raw.split(b"\n")[:-1] if raw.endswith(b"\n") else line in raw.split(b"\n")
-            for line in valid_lines
-        )
+        present = set(raw.split(b"\n"))  # the damaged file's lines, split once
+        survivors = sum(line in present for line in valid_lines)
         kept = logindex.repair(folder).kept
     except CellError as exc:
         return f"refused: {exc}"
