@@ -501,64 +501,76 @@ def estimation_figures(
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from cell.plotlegend import figure_legend_below, legend_below
 
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     for ds in datasets:
-        name = ds.recipe.name
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        bins = np.logspace(-3, 1.2, 40)
-        for (method, conn), errs in results.items():
-            if conn == name:
-                t = [10.0 if e.failed else max(e.trans_mm, 1e-3) for e in errs]
-                ax.hist(t, bins=bins, histtype="step", label=method)
-        ax.axvline(ds.recipe.clearance_mm(), color="k", ls="--", lw=0.8,
-                   label=f"clearance {ds.recipe.clearance_mm():.3f} mm")  # fmt: skip
-        ax.set_xscale("log")
-        ax.set_xlabel("translation error (mm)")
-        ax.set_ylabel("poses")
-        ax.set_title(f"{name}: {len(ds.poses)} poses")
-        legend_below(ax)
-        fig.tight_layout()
-        paths.append(folder / f"hist_{name}.png")
-        fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        errs = results.get((t2i_method(model, precision), name))
-        if not errs:
-            continue
-        ok = [i for i, e in enumerate(errs) if not e.failed]
-        if not ok:
-            continue
-        est = t2i_estimator(ds.recipe, model, precision)
-        fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
-        bg = ds.background()
-        for ax, (label, i) in zip(
-            axes,
-            (
-                ("best", min(ok, key=lambda i: errs[i].trans_mm)),
-                ("worst", max(ok, key=lambda i: errs[i].trans_mm)),
-            ),
-            strict=True,
-        ):
-            peg, hole = ds.frames(i)
-            e = est.estimate(peg, hole, bg)
-            moved = e.T_sp_sh.apply(e.peg_points_mm)
-            ax.scatter(*e.hole_points_mm.T, s=1, c="tab:blue", label="hole")
-            ax.scatter(*moved.T, s=1, c="tab:red", label="peg (estimate)")
-            ax.set_aspect("equal")
-            ax.invert_yaxis()
-            ax.set_title(
-                f"{label}: pose {i}, {errs[i].trans_mm:.3f} mm, {errs[i].rot_deg:.2f}°", fontsize=9
-            )
-        figure_legend_below(fig, axes[0], ncol=2, markerscale=6)
-        fig.tight_layout()
-        paths.append(folder / f"overlay_{name}.png")
-        fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-        plt.close(fig)
+        paths.append(_error_histogram(folder, ds, results))
+        errs = results.get((t2i_method(model, precision), name := ds.recipe.name))
+        if errs and any(not e.failed for e in errs):
+            est = t2i_estimator(ds.recipe, model, precision)
+            paths.append(_best_and_worst_overlay(folder / f"overlay_{name}.png", ds, errs, est))
     return paths
+
+
+def _error_histogram(
+    folder: Path, ds: TouchDataset, results: dict[tuple[str, str], list[PoseError]]
+) -> Path:
+    """One connector's translation errors (mm, log scale) per method, the clearance marked."""
+    import matplotlib.pyplot as plt
+
+    from cell.plotlegend import legend_below
+
+    name = ds.recipe.name
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    bins = np.logspace(-3, 1.2, 40)
+    for (method, conn), errs in results.items():
+        if conn == name:
+            t = [10.0 if e.failed else max(e.trans_mm, 1e-3) for e in errs]
+            ax.hist(t, bins=bins, histtype="step", label=method)
+    ax.axvline(ds.recipe.clearance_mm(), color="k", ls="--", lw=0.8,
+               label=f"clearance {ds.recipe.clearance_mm():.3f} mm")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("translation error (mm)")
+    ax.set_ylabel("poses")
+    ax.set_title(f"{name}: {len(ds.poses)} poses")
+    legend_below(ax)
+    fig.tight_layout()
+    path = folder / f"hist_{name}.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _best_and_worst_overlay(path: Path, ds: TouchDataset, errs: list[PoseError], est) -> Path:
+    """The estimator's best and worst registered poses side by side (sensor frame, mm)."""
+    import matplotlib.pyplot as plt
+
+    from cell.plotlegend import figure_legend_below
+
+    ok = [i for i, e in enumerate(errs) if not e.failed]
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    bg = ds.background()
+    picks = (
+        ("best", min(ok, key=lambda i: errs[i].trans_mm)),
+        ("worst", max(ok, key=lambda i: errs[i].trans_mm)),
+    )
+    for ax, (label, i) in zip(axes, picks, strict=True):
+        peg, hole = ds.frames(i)
+        e = est.estimate(peg, hole, bg)
+        moved = e.T_sp_sh.apply(e.peg_points_mm)
+        ax.scatter(*e.hole_points_mm.T, s=1, c="tab:blue", label="hole")
+        ax.scatter(*moved.T, s=1, c="tab:red", label="peg (estimate)")
+        ax.set_aspect("equal")
+        ax.invert_yaxis()
+        ax.set_title(
+            f"{label}: pose {i}, {errs[i].trans_mm:.3f} mm, {errs[i].rot_deg:.2f}°", fontsize=9
+        )
+    figure_legend_below(fig, axes[0], ncol=2, markerscale=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 # ------------------------------------------------------------------ Table II: insertion

@@ -11,11 +11,7 @@ from tests.conftest import ROOT
 MAX_BODY_LINES = 60
 
 #: still to split (issue 18), with the body length each may not exceed
-TO_SPLIT = {
-    "plugins/robot/contact_model.py:simulate_insertion": 142,
-    "plugins/estimator/touch2insert.py:register": 82,
-    "bench/evaluation.py:estimation_figures": 61,
-}
+TO_SPLIT: dict[str, int] = {}
 
 
 def _body_lines(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:

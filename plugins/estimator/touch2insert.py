@@ -75,6 +75,14 @@ def _same_placement(
     return bool(near and symmetry.residual_deg(a.theta_deg - b.theta_deg) <= deg)
 
 
+def _require_points(peg_pts: np.ndarray, hole_pts: np.ndarray, least: int = 10) -> None:
+    """Refuse clouds too sparse to register."""
+    if len(peg_pts) < least:
+        raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
+    if len(hole_pts) < least:
+        raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
+
+
 @dataclass(frozen=True)
 class _TouchMasks:
     """Full-resolution masks of one estimate's touches (see Touch2InsertEstimator._masks)."""
@@ -325,10 +333,7 @@ class Touch2InsertEstimator(Estimator):
         names where a re-touch would see the difference (``retouch_at_mm``).
         """
         proc = self.recipe.process
-        if len(peg_pts) < 10:
-            raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
-        if len(hole_pts) < 10:
-            raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
+        _require_points(peg_pts, hole_pts)
         grids = CloudGrids(peg_pts, hole_pts, self._pool)
         hyps = multi_start_icp(
             peg_pts,
@@ -356,34 +361,13 @@ class Touch2InsertEstimator(Estimator):
         rival_turn = None
         if rival.transform is not None:
             rival_turn = wrap_deg(rival.transform.theta_deg - transform.theta_deg)
-        evidence, retouch_at = None, None
-        masks = None
+        evidence = retouch_at = masks = None
         if peg_mm_per_pixel and hole_mm_per_pixel:
             masks = self._masks(peg_h, peg_mm_per_pixel, hole_h, hole_mm_per_pixel, grids)
             transform = self._turned_by_outline(transform, masks, anchor)
         if ambiguous and rival.close and masks is not None:
-            # a rival the outline fit brings onto the winner was a ripple of ICP, not a rival
-            close = [self._outline_refined(r, masks, basin=False) for _, r in rival.close]
-            close = [
-                r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
-            ]
-            decision = self._decide(transform, close, masks, peg_pts)
-            loser = transform if decision.winner is not transform else None
-            transform = decision.winner
-            ambiguous = decision.undecided is not None
-            evidence = decision.evidence
-            if decision.undecided is not None:
-                rival_turn = wrap_deg(decision.undecided.theta_deg - transform.theta_deg)
-                if decision.where_mm is not None and view is not None:
-                    retouch_at = discriminate.retouch_centre(
-                        transform.apply(anchor[None])[0], decision.where_mm, view
-                    )
-            elif loser is not None:  # the measurement turned the estimate: name what it left
-                rival_turn = wrap_deg(loser.theta_deg - transform.theta_deg)
-            elif close:
-                rival_turn = wrap_deg(close[0].theta_deg - transform.theta_deg)
-            else:
-                rival_turn = None
+            settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
+            transform, ambiguous, evidence, rival_turn, retouch_at = settled
         if transform is not best.transform:
             ratio = self._ratio(transform, grids)
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
@@ -406,3 +390,30 @@ class Touch2InsertEstimator(Estimator):
             retouch_at_mm=retouch_at,
             opening_cut_by_view=bool(cut),
         )
+
+    def _settle_close_rivals(self, transform: SE2, close_rivals, masks, peg_pts, view):
+        """Decide between the winner and the rivals that scored within the ambiguity margin
+        by measurement where they disagree; returns (transform, ambiguous, evidence,
+        rival_turn_deg, retouch_at_mm)."""
+        anchor = peg_pts.mean(axis=0)
+        # a rival the outline fit brings onto the winner was a ripple of ICP, not a rival
+        close = [self._outline_refined(r, masks, basin=False) for _, r in close_rivals]
+        close = [
+            r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
+        ]
+        decision = self._decide(transform, close, masks, peg_pts)
+        loser = transform if decision.winner is not transform else None
+        winner = decision.winner
+        rival_turn, retouch_at = None, None
+        if decision.undecided is not None:
+            rival_turn = wrap_deg(decision.undecided.theta_deg - winner.theta_deg)
+            if decision.where_mm is not None and view is not None:
+                retouch_at = discriminate.retouch_centre(
+                    winner.apply(anchor[None])[0], decision.where_mm, view
+                )
+        elif loser is not None:  # the measurement turned the estimate: name what it left
+            rival_turn = wrap_deg(loser.theta_deg - winner.theta_deg)
+        elif close:
+            rival_turn = wrap_deg(close[0].theta_deg - winner.theta_deg)
+        undecided = decision.undecided is not None
+        return winner, undecided, decision.evidence, rival_turn, retouch_at

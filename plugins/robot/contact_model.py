@@ -271,146 +271,189 @@ def _turned_from(recipe: ConnectorRecipe, phi: float) -> str:
 def simulate_insertion(
     recipe: ConnectorRecipe, T_h_p: SE2, params: ContactParams = ContactParams()
 ) -> ContactOutcome:
-    """Push the peg, placed at ``T_h_p`` over the hole, to the recipe's insertion depth."""
-    proc, hole = recipe.process, recipe.hole
-    mu, limit = params.friction, proc.force_limit_n
-    stroke = _Stroke(limit, params.stall_stiffness_n_per_mm)
-    peg_local = _vertices(recipe.peg.outline_polygon())
-    opening = hole.opening_polygon()
-    phi = symmetric_turn_deg(recipe, T_h_p.theta_deg)
-    placed = SE2(T_h_p.x_mm, T_h_p.y_mm, phi).apply(peg_local)
-    capture = opening.buffer(hole.chamfer_mm + recipe.peg.tip_chamfer_mm)
-    outside = max_excursion(placed, capture)
-    detail = {
-        "offset_mm": math.hypot(T_h_p.x_mm, T_h_p.y_mm),
-        "rotation_deg": phi,
-        "capture_excess_mm": outside,
-    }
-    turned_note = _turned_from(recipe, phi)
-    if outside > 0:
-        envelope = opening.convex_hull.buffer(hole.chamfer_mm + recipe.peg.tip_chamfer_mm)
+    """Push the peg, placed at ``T_h_p`` over the hole, to the recipe's insertion depth: the
+    phases of the module docstring in order, the first that fails ending the stroke."""
+    stroke = _Insertion(recipe, T_h_p, params)
+    for phase in (stroke.capture, stroke.lead_in, stroke.entry, stroke.mating):
+        failure = phase()
+        if failure is not None:
+            return failure
+    return stroke.inserted()
+
+
+class _Insertion:
+    """One simulated stroke: what each phase finds is kept for the next (mm, N, degrees)."""
+
+    def __init__(self, recipe: ConnectorRecipe, T_h_p: SE2, params: ContactParams):
+        self.recipe, self.T_h_p, self.params = recipe, T_h_p, params
+        self.proc, self.hole = recipe.process, recipe.hole
+        self.mu, self.limit = params.friction, recipe.process.force_limit_n
+        self.stroke = _Stroke(self.limit, params.stall_stiffness_n_per_mm)
+        self.peg_local = _vertices(recipe.peg.outline_polygon())
+        self.opening = self.hole.opening_polygon()
+        self.phi = symmetric_turn_deg(recipe, T_h_p.theta_deg)
+        self.turned_note = _turned_from(recipe, self.phi)
+        self.detail: dict[str, float] = {"offset_mm": math.hypot(T_h_p.x_mm, T_h_p.y_mm)}
+        self.detail["rotation_deg"] = self.phi
+        self.depth = 0.0
+
+    def _failed(self, stage: str, cause: str, depth: float, stop: float, **kw) -> ContactOutcome:
+        return _failed(self.stroke, stage, cause, depth, stop, self.detail, **kw)
+
+    def capture(self) -> ContactOutcome | None:
+        """Phase 1: the tip must land within the opening grown by both chamfers."""
+        hole, peg = self.hole, self.recipe.peg
+        placed = SE2(self.T_h_p.x_mm, self.T_h_p.y_mm, self.phi).apply(self.peg_local)
+        outside = max_excursion(placed, self.opening.buffer(hole.chamfer_mm + peg.tip_chamfer_mm))
+        self.detail["capture_excess_mm"] = outside
+        if outside <= 0:
+            return None
+        envelope = self.opening.convex_hull.buffer(hole.chamfer_mm + peg.tip_chamfer_mm)
         on_key = max_excursion(placed, envelope) <= 0
         where = "on a key or wall inside the opening" if on_key else "on the housing face"
-        stroke.stall(0.0)
-        return _failed(
-            stroke,
+        self.stroke.stall(0.0)
+        return self._failed(
             "face",
             f"missed the chamfer: the tip lands {outside:.2f} mm outside the lead-in, {where}; "
-            f"stalled at the {limit:.1f} N force limit{turned_note}",
+            f"stalled at the {self.limit:.1f} N force limit{self.turned_note}",
             0.0,
             0.0,
-            detail,
         )
 
-    phi_fit = rotation_tolerance_deg(recipe)
-    turn = max(0.0, abs(phi) - phi_fit)
-    phi_after = math.copysign(min(abs(phi), phi_fit), phi)
-    turned = SE2(T_h_p.x_mm, T_h_p.y_mm, phi_after).apply(peg_local)
-    shift = lateral_correction(turned, opening)
-    delta = float(np.linalg.norm(shift))
-    lever = max(float(np.max(np.hypot(*peg_local.T))), 1e-3)
-    outline_fits_turned = max_excursion(SE2(0, 0, phi).apply(peg_local), opening) <= 0
-    # a peg whose outline fits at its turn is not turned by the lead-in: only a feature can
-    # stop it (below); otherwise the chamfer must turn it against the rotational stiffness
-    rot_force = 0.0 if outline_fits_turned else proc.rotational_stiffness_nmm_per_deg * turn / lever
-    f_lat = proc.lateral_stiffness_n_per_mm * delta + rot_force
-    tan_a = math.tan(math.radians(hole.chamfer_angle_deg))
-    detail.update(
-        lateral_correction_mm=delta,
-        rotation_correction_deg=turn,
-        rotation_tolerance_deg=phi_fit,
-        lateral_force_n=f_lat,
-    )
-    chamfer_depth = hole.chamfer_mm / tan_a
-    if f_lat > 0 and mu * tan_a >= 1.0:
-        stroke.stall(0.0)
-        return _failed(
-            stroke,
-            "wedged",
-            f"wedged on the chamfer: friction {mu} locks a {hole.chamfer_angle_deg:.0f}° lead-in",
-            0.0,
-            0.0,
-            detail,
-            at_force_limit=False,
+    def lead_in(self) -> ContactOutcome | None:
+        """Phase 2: the chamfer centres and turns the peg against the controller's stiffness."""
+        proc, T, phi, mu = self.proc, self.T_h_p, self.phi, self.mu
+        phi_fit = rotation_tolerance_deg(self.recipe)
+        turn = max(0.0, abs(phi) - phi_fit)
+        phi_after = math.copysign(min(abs(phi), phi_fit), phi)
+        shift = lateral_correction(
+            SE2(T.x_mm, T.y_mm, phi_after).apply(self.peg_local), self.opening
         )
-    f_chamfer = f_lat * (tan_a + mu) / (1.0 - mu * tan_a) if f_lat > 0 else 0.0
-    steps = max(2, int(math.ceil(chamfer_depth / params.depth_step_mm)))
-    for i in range(1, steps + 1):
-        if not stroke.push(chamfer_depth * i / steps, f_chamfer * i / steps, f_lat * i / steps):
-            at = chamfer_depth * i / steps
-            cause = (
-                f"jammed in the lead-in: turning the peg {turn:.2f}° beyond its "
-                f"{phi_fit:.2f}° tolerance needs Fz {f_chamfer:.1f} N; stalled at the "
-                f"{limit:.1f} N force limit{turned_note}"
-                if turn > 0 and rot_force > 0.5 * f_lat
-                else f"force limit on the chamfer: centring {delta:.2f} mm needs Fz "
-                f"{f_chamfer:.1f} N > limit {limit:.1f} N"
+        delta = float(np.linalg.norm(shift))
+        lever = max(float(np.max(np.hypot(*self.peg_local.T))), 1e-3)
+        fits_turned = max_excursion(SE2(0, 0, phi).apply(self.peg_local), self.opening) <= 0
+        # a peg whose outline fits at its turn is not turned by the lead-in: only a feature can
+        # stop it (entry); otherwise the chamfer must turn it against the rotational stiffness
+        rot_force = 0.0 if fits_turned else proc.rotational_stiffness_nmm_per_deg * turn / lever
+        self.f_lat = f_lat = proc.lateral_stiffness_n_per_mm * delta + rot_force
+        tan_a = math.tan(math.radians(self.hole.chamfer_angle_deg))
+        self.detail.update(
+            lateral_correction_mm=delta,
+            rotation_correction_deg=turn,
+            rotation_tolerance_deg=phi_fit,
+            lateral_force_n=f_lat,
+        )
+        self.chamfer_depth = chamfer_depth = self.hole.chamfer_mm / tan_a
+        # where the lead-in puts the peg: moved by the correction, turned as far as it turns
+        self.seated = SE2(
+            T.x_mm + float(shift[0]), T.y_mm + float(shift[1]), phi if fits_turned else phi_after
+        )
+        if f_lat > 0 and mu * tan_a >= 1.0:
+            self.stroke.stall(0.0)
+            return self._failed(
+                "wedged",
+                f"wedged on the chamfer: friction {mu} locks a "
+                f"{self.hole.chamfer_angle_deg:.0f}° lead-in",
+                0.0,
+                0.0,
+                at_force_limit=False,
             )
-            return _failed(stroke, "lead_in", cause, 0.0, at, detail)
+        f_chamfer = f_lat * (tan_a + mu) / (1.0 - mu * tan_a) if f_lat > 0 else 0.0
+        steps = max(2, int(math.ceil(chamfer_depth / self.params.depth_step_mm)))
+        for i in range(1, steps + 1):
+            if not self.stroke.push(
+                chamfer_depth * i / steps, f_chamfer * i / steps, f_lat * i / steps
+            ):
+                cause = (
+                    f"jammed in the lead-in: turning the peg {turn:.2f}° beyond its "
+                    f"{phi_fit:.2f}° tolerance needs Fz {f_chamfer:.1f} N; stalled at the "
+                    f"{self.limit:.1f} N force limit{self.turned_note}"
+                    if turn > 0 and rot_force > 0.5 * f_lat
+                    else f"force limit on the chamfer: centring {delta:.2f} mm needs Fz "
+                    f"{f_chamfer:.1f} N > limit {self.limit:.1f} N"
+                )
+                return self._failed("lead_in", cause, 0.0, chamfer_depth * i / steps)
+        return None
 
-    # where the lead-in put the peg: moved by the correction, turned as far as it was turned
-    seated = SE2(
-        T_h_p.x_mm + float(shift[0]),
-        T_h_p.y_mm + float(shift[1]),
-        phi if outline_fits_turned else phi_after,
-    )
-    hit = feature_collision(recipe, seated)
-    feature_stop = hit[1] if hit is not None else math.inf
-    big_d, small_d = narrow_clearance(recipe)
-    gap = max(big_d - small_d, 1e-6)
-    tilt = f_lat * params.compliance_center_mm / params.tilt_stiffness_nmm_per_rad
-    two_point = gap / tilt if tilt > 0 else math.inf
-    detail.update(tilt_rad=tilt, two_point_depth_mm=two_point, clearance_ratio=gap / big_d)
-    if two_point < mu * big_d and two_point < feature_stop:
-        stroke.stall(chamfer_depth + two_point)
-        return _failed(
-            stroke,
-            "wedged",
-            f"wedged at {two_point:.2f} mm: tilt {math.degrees(tilt):.2f}° "
-            f"exceeds c/μ ({math.degrees(gap / big_d / mu):.2f}°)",
-            two_point,
-            chamfer_depth + two_point,
-            detail,
-            at_force_limit=False,
+    def entry(self) -> ContactOutcome | None:
+        """Phase 3 (Whitney): the tilt the lateral force leaves may wedge the peg at entry."""
+        params, mu = self.params, self.mu
+        self.hit = feature_collision(self.recipe, self.seated)
+        self.feature_stop = self.hit[1] if self.hit is not None else math.inf
+        big_d, small_d = narrow_clearance(self.recipe)
+        self.gap = gap = max(big_d - small_d, 1e-6)
+        self.tilt = tilt = (
+            self.f_lat * params.compliance_center_mm / params.tilt_stiffness_nmm_per_rad
         )
-    depth = 0.0
-    f_guided = mu * f_lat  # the controller's lateral preload, rubbing on the wall
-    while depth < proc.insertion_depth_mm - 1e-9:
-        depth = min(depth + params.depth_step_mm, proc.insertion_depth_mm)
-        if depth > feature_stop:
-            name = hit[0]
-            stroke.stall(chamfer_depth + feature_stop)
-            return _failed(
-                stroke,
-                "feature",
-                f"stopped by the hole's {name} at {feature_stop:.2f} mm depth: the peg does "
-                f"not clear it (turned {phi:.1f}°, off {math.hypot(T_h_p.x_mm, T_h_p.y_mm):.2f} "
-                f"mm); stalled at the {limit:.1f} N force limit{turned_note}",
-                feature_stop,
-                chamfer_depth + feature_stop,
-                detail,
+        self.two_point = two_point = gap / tilt if tilt > 0 else math.inf
+        self.detail.update(tilt_rad=tilt, two_point_depth_mm=two_point, clearance_ratio=gap / big_d)
+        if two_point < mu * big_d and two_point < self.feature_stop:
+            self.stroke.stall(self.chamfer_depth + two_point)
+            return self._failed(
+                "wedged",
+                f"wedged at {two_point:.2f} mm: tilt {math.degrees(tilt):.2f}° "
+                f"exceeds c/μ ({math.degrees(gap / big_d / mu):.2f}°)",
+                two_point,
+                self.chamfer_depth + two_point,
+                at_force_limit=False,
             )
-        f_z = params.obstruction_n + f_guided
-        if depth > two_point:
-            wall = params.tilt_stiffness_nmm_per_rad * max(0.0, tilt - gap / depth) / depth
-            f_z += 2 * mu * wall
-        to_go = proc.insertion_depth_mm - depth
-        if to_go < 1.0:  # the detents: a bump rising to the mating force at the seat
-            f_z += proc.insertion_force_n * math.sin(0.5 * math.pi * (1.0 - to_go))
-        if not stroke.push(chamfer_depth + depth, f_z, 0.0):
-            what = (
-                f"jammed at {depth:.2f} mm depth"
-                if f_z > proc.insertion_force_n + f_guided + 1e-9
-                else f"force limit at {depth:.2f} mm depth, in the connector's detents"
-            )
-            return _failed(
-                stroke,
-                "walls" if "jammed" in what else "detents",
-                f"{what}: Fz {f_z:.1f} N > limit {limit:.1f} N",
-                depth,
-                chamfer_depth + depth,
-                detail,
-            )
-    return ContactOutcome(
-        True, "inserted", depth, stroke.peak, stroke.profile, detail, chamfer_depth + depth
-    )
+        return None
+
+    def mating(self) -> ContactOutcome | None:
+        """Phases 4 and 5: down the walls to the seat, past features and the detents."""
+        proc, params, mu, limit = self.proc, self.params, self.mu, self.limit
+        f_guided = mu * self.f_lat  # the controller's lateral preload, rubbing on the wall
+        depth = 0.0
+        while depth < proc.insertion_depth_mm - 1e-9:
+            depth = self.depth = min(depth + params.depth_step_mm, proc.insertion_depth_mm)
+            if depth > self.feature_stop:
+                return self._feature_stop()
+            f_z = params.obstruction_n + f_guided
+            if depth > self.two_point:
+                wall = (
+                    params.tilt_stiffness_nmm_per_rad
+                    * max(0.0, self.tilt - self.gap / depth)
+                    / depth
+                )
+                f_z += 2 * mu * wall
+            to_go = proc.insertion_depth_mm - depth
+            if to_go < 1.0:  # the detents: a bump rising to the mating force at the seat
+                f_z += proc.insertion_force_n * math.sin(0.5 * math.pi * (1.0 - to_go))
+            if not self.stroke.push(self.chamfer_depth + depth, f_z, 0.0):
+                jammed = f_z > proc.insertion_force_n + f_guided + 1e-9
+                what = (
+                    f"jammed at {depth:.2f} mm depth"
+                    if jammed
+                    else f"force limit at {depth:.2f} mm depth, in the connector's detents"
+                )
+                return self._failed(
+                    "walls" if jammed else "detents",
+                    f"{what}: Fz {f_z:.1f} N > limit {limit:.1f} N",
+                    depth,
+                    self.chamfer_depth + depth,
+                )
+        return None
+
+    def _feature_stop(self) -> ContactOutcome:
+        stop, T = self.feature_stop, self.T_h_p
+        self.stroke.stall(self.chamfer_depth + stop)
+        return self._failed(
+            "feature",
+            f"stopped by the hole's {self.hit[0]} at {stop:.2f} mm depth: the peg does "
+            f"not clear it (turned {self.phi:.1f}°, off {math.hypot(T.x_mm, T.y_mm):.2f} "
+            f"mm); stalled at the {self.limit:.1f} N force limit{self.turned_note}",
+            stop,
+            self.chamfer_depth + stop,
+        )
+
+    def inserted(self) -> ContactOutcome:
+        stroke = self.stroke
+        return ContactOutcome(
+            True,
+            "inserted",
+            self.depth,
+            stroke.peak,
+            stroke.profile,
+            self.detail,
+            self.chamfer_depth + self.depth,
+        )
