@@ -92,3 +92,32 @@ def test_the_walk_sees_imports_inside_functions_and_names_the_offence(tmp_path):
 )  # fmt: skip
 def test_layers_are_matched_most_specific_first(module, layer):
     assert _layer(module) == layer
+
+
+#: libraries that compute: the CLI hands work to the layers below and prints what comes back
+NUMERICAL = ("numpy", "scipy", "shapely", "torch", "jax", "cv2", "pandas")
+
+
+def _numerical_imports(files) -> list[str]:
+    return [
+        f"{name}:{line}: imports {module}"
+        for path, name in files
+        for line, module in _imports(path)
+        if module.split(".")[0] in NUMERICAL
+    ]
+
+
+def test_the_cli_imports_no_numerical_library():
+    cli = [(p, n) for p, n in _sources() if _layer(n) == 3]
+    assert len(cli) >= 8  # the walk found the CLI's modules
+    assert _numerical_imports(cli) == []
+
+
+def test_the_numerical_import_check_names_the_offence(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("def f():\n    import numpy as np\n    from scipy.spatial import cKDTree\n")
+    assert _numerical_imports([(probe, "cell.cli.probe")]) == [
+        "cell.cli.probe:2: imports numpy",
+        "cell.cli.probe:3: imports scipy.spatial",
+        "cell.cli.probe:3: imports scipy.spatial.cKDTree",
+    ]

@@ -372,40 +372,9 @@ def bench_fuzz(
     """Seeded fuzzing of recipes, cell configs, run logs, the log index and device replies:
     per target the inputs tried and what went wrong (tracebacks, absurd input accepted,
     damaged logs not refused, valid index lines lost). Exit 1 if anything did."""
-    import os
+    from bench.fuzz_all import fuzz_every_target
 
-    import numpy as np
-
-    from bench import device_fuzz as reply_fuzz
-    from bench import fuzz
-    from cell.recipe import load_cell, load_recipe
-
-    folder = fuzz.scratch()
-    os.environ["TOUCH2INSERT_KEY_DIR"] = str(folder / "keys")  # never the cell's own key
-    rng = np.random.default_rng(seed)
-    rows = []
-
-    def tally(name: str, results) -> None:
-        results = list(results)
-        bad = [r for r in results if r]
-        rows.append((name, len(results), len(bad), bad[0] if bad else ""))
-
-    recipe_text = shipped("usb_c", "connectors").read_text()
-    tally("recipes", (fuzz.check_yaml_file(raw, rej, load_recipe, folder)
-                      for _, raw, rej in fuzz.yaml_cases(recipe_text, rng, inputs)))  # fmt: skip
-    cell_text = shipped("sim", "cells").read_text()
-    tally("cell configs", (fuzz.check_yaml_file(raw, rej, load_cell, folder)
-                           for label, raw, rej in fuzz.yaml_cases(cell_text, rng, inputs)
-                           if ".params." not in label))  # fmt: skip
-    log = fuzz.sample_log(folder)
-    tally("run logs", (fuzz.check_log(fuzz.mutate_bytes(log, rng)[1], True, folder, log)
-                       for _ in range(inputs)))  # fmt: skip
-    index, lines = fuzz.sample_index(folder / "index-src")
-    tally("log index", (fuzz.check_index(fuzz.mutate_bytes(index, rng)[1], folder / "idx", lines)
-                        for _ in range(inputs)))  # fmt: skip
-    tally("device replies", (reply_fuzz.check_device_reply(raw)
-                             for _, raw in reply_fuzz.device_reply_cases(rng, inputs)))  # fmt: skip
-    fuzz.shutil_rm(folder)
+    rows = fuzz_every_target(inputs, seed)
     t = Table("target", "inputs", "problems", "first problem", title=f"fuzzing, seed {seed}")
     for name, n, bad, first in rows:
         t.add_row(name, str(n), str(bad), first[:80])

@@ -48,8 +48,6 @@ def calibrate(
     calibrated. cnn: generic primitives (spheres, punches, boxes, ridges, plates with
     openings, bumps) labelled with the rendered gel gradients, as the paper trains it.
     """
-    import numpy as np
-
     from plugins.estimator import calibration
     from plugins.estimator.gradient_models import MODELS, WEIGHTS_DIR
 
@@ -70,15 +68,9 @@ def calibrate(
         data, background = _render_progress(
             "rendering presses", n, lambda cb: calibration.sphere_presses(n, seed, progress=cb)
         )
-        det = [
-            np.hypot(
-                f.detected_center_px[0] - f.true_center_px[0],
-                f.detected_center_px[1] - f.true_center_px[1],
-            )
-            for f in data
-        ]
         out.print(
-            f"OpenCV contact-circle detection vs. annotation: median {np.nanmedian(det):.1f} px "
+            "OpenCV contact-circle detection vs. annotation: median "
+            f"{calibration.median_detection_error_px(data):.1f} px "
             f"(labels use the annotation)"
         )
         if model == "lut":

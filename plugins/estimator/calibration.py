@@ -102,6 +102,17 @@ def label_frame(
     return CalibrationFrame(image, gx, gy, inner | flat, (dcx, dcy), dr, center_px)
 
 
+def median_detection_error_px(presses: list[CalibrationFrame]) -> float:
+    """Median distance (px) between the detected and the annotated contact centre; NaN
+    where detection found nothing is left out."""
+    err = [
+        np.hypot(p.detected_center_px[0] - p.true_center_px[0],
+                 p.detected_center_px[1] - p.true_center_px[1])
+        for p in presses
+    ]  # fmt: skip
+    return float(np.nanmedian(err))
+
+
 def sphere_presses(
     count: int,
     seed: int,
