@@ -48,6 +48,8 @@ class CycleResult:
     log: str
     estimator: str
     oracle: bool
+    #: the failure's kind (:class:`cell.failures.FailureKind` value); "" for a success
+    failure_kind: str = ""
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -65,6 +67,7 @@ class CycleResult:
             "log": self.log,
             "estimator": self.estimator,
             "oracle": self.oracle,
+            "failure_kind": self.failure_kind,
         }
 
 
@@ -167,11 +170,16 @@ class Runner:
             "oracle_estimator": str(bool(getattr(self.estimator, "is_oracle", False))).lower(),
         }
 
-    def run_cycle(self, cycle: int) -> CycleResult:
-        """Run one cycle, log it, and summarise it."""
-        self.environment.new_cycle(cycle)
+    def new_run_id(self, cycle: int) -> str:
+        """A unique run id: recipe, UTC start, seed, cycle and a random suffix."""
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
-        run_id = f"{self.recipe.name}-{stamp}-s{self.seed}-c{cycle:03d}-{uuid.uuid4().hex[:6]}"
+        return f"{self.recipe.name}-{stamp}-s{self.seed}-c{cycle:03d}-{uuid.uuid4().hex[:6]}"
+
+    def run_cycle(self, cycle: int, run_id: str | None = None) -> CycleResult:
+        """Run one cycle, log it, and summarise it; ``run_id`` names it (default: a new one,
+        :meth:`new_run_id`), so a caller can record which log a cycle will write first."""
+        self.environment.new_cycle(cycle)
+        run_id = run_id or self.new_run_id(cycle)
         extra: dict[str, Any] = {"log_dir": str(self.log_dir), "start_ns": time.time_ns()}
         if self.live is not None:
             extra.update(live_host=self.live[0], live_port=self.live[1])
@@ -228,6 +236,7 @@ class Runner:
             path,
             self.cell.estimator.plugin,
             bool(getattr(self.estimator, "is_oracle", False)),
+            str(record.failure_kind or ""),
         )
 
     def _index(self, path: Path, run_id: str, started: datetime, record) -> None:

@@ -1,0 +1,286 @@
+"""The production service: jobs of parts run on one cell under the PackML machine.
+
+One worker thread does what each state asks and nothing else touches the cell:
+
+- **Resetting** re-reads and validates the cell config and, when a recipe is loaded, opens
+  the cell again (devices connected, plugins warmed up): a device still down fails the reset.
+- **Starting** takes the job to run (one left running, else the oldest stored), re-validates
+  its recipe file (a changed file is read again, a broken one refused) and opens the cell for
+  it if the cell is not open on that recipe already.
+- **Execute** runs one insertion cycle per part. A part whose process failed (estimate
+  refused, force limit, jam) is a failed part and the job goes on; a fault of the machine
+  (e-stop, a device or plugin error, a timeout, a lost grasp, a bug) aborts: Aborting →
+  Aborted with the cycle's cause as the stop reason. The job's quantity done, Execute
+  completes (Completing → Complete).
+- **Holding, Suspending, Stopping** wait for the current cycle to finish (a cycle is never
+  cut short, so the part is never left mid-insertion) and then complete.
+- **Aborting** latches the e-stop, so a running cycle goes to its safe state at once
+  (retract, release), then closes the cell (devices released); **Clearing** clears the latch.
+
+Results, jobs and counters live in the :class:`ProductionStore`; the log of every part is
+the ordinary MCAP log with its index line. ``listeners`` are told of every change (state,
+cycle state, result) on the thread that made it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from cell.errors import CellError
+from cell.estop import EStop
+from cell.failures import FailureKind
+from cell.locate import available
+from cell.logs import index as logindex
+from cell.production.packml import (
+    Command,
+    CommandRefused,
+    PackMLMachine,
+    State,
+    UnitMode,
+    allowed,
+)
+from cell.production.store import Job, ProductionStore
+from cell.recipe import load_cell, load_recipe
+from cell.runner import CycleResult, Runner, resolve_cell, resolve_recipe
+
+log = logging.getLogger(__name__)
+
+#: failures of the part, not of the machine: the job goes on with the next part
+PART_FAILURES = frozenset({FailureKind.INSERTION, FailureKind.FORCE_LIMIT, FailureKind.ESTIMATION})
+#: how many results the service keeps at hand for its readers
+RECENT_RESULTS = 20
+
+
+class ProductionService:
+    """Runs jobs on the cell ``cell`` (a config name or path), logging to ``log_dir``."""
+
+    def __init__(
+        self,
+        cell: str | Path,
+        store: ProductionStore,
+        log_dir: str | Path,
+        seed: int = 0,
+        estimator: str | None = None,
+    ):
+        self.cell_path = resolve_cell(cell)
+        self.cell_name = load_cell(self.cell_path).name
+        self.store, self.log_dir = store, Path(log_dir)
+        self.seed, self.estimator = seed, estimator
+        self.machine = PackMLMachine()
+        self.estop = EStop()
+        self.runner: Runner | None = None
+        self.job: Job | None = None
+        self.cycle_state = ""
+        self.stop_reason = ""
+        self.aborts = 0  # a counter readers watch to raise one alarm per abort
+        self.last_command = ""
+        self.listeners: list[Callable[[], None]] = []
+        self._job_abort: str | None = None
+        self._closing = False
+        self.reconciled = self._reconcile()
+        self.machine.listeners.append(self._state_entered)
+        self._thread = threading.Thread(target=self._work, name="production", daemon=True)
+
+    # ------------------------------------------------------------------ what readers call
+
+    def start(self) -> ProductionService:
+        self._thread.start()
+        return self
+
+    def command(self, cmd: Command, who: str = "") -> State:
+        """Apply a PackML command; raises :class:`CommandRefused` where it is not allowed."""
+        if cmd is Command.START and self.store.next_job() is None:
+            raise CommandRefused("Start needs a job: store one first (StoreJob)")
+        state = self.machine.command(cmd)
+        self.last_command = f"{cmd.name.title()} by {who or 'unknown'} → {state.value}"
+        log.info("command %s", self.last_command)
+        if cmd is Command.ABORT:
+            self.stop_reason = f"Abort command ({who or 'unknown'})"
+            self.estop.request(who or "Abort command", "Abort command")
+        return state
+
+    def set_mode(self, mode: UnitMode, who: str = "") -> None:
+        self.machine.set_mode(mode)
+        self.last_command = f"unit mode {mode.name.title()} by {who or 'unknown'}"
+
+    def recipes(self) -> list[str]:
+        """The connector recipes a job may name (the user's folder, then shipped)."""
+        return available("connectors")
+
+    def store_job(self, recipe: str, quantity: int) -> Job:
+        """Store a job of ``quantity`` parts of ``recipe``, validated now (and again when it
+        starts: the file may change in between)."""
+        load_recipe(resolve_recipe(recipe))
+        job = self.store.add_job(recipe, quantity)
+        self._changed()
+        return job
+
+    def abort_job(self, job_id: int, who: str = "") -> Job:
+        """Abort a job: a stored one never runs; the running one ends after its current part."""
+        job = self.store.job(job_id)
+        reason = f"aborted by {who or 'unknown'}"
+        if job.state == "stored":
+            job = self.store.set_job_state(job_id, "aborted", reason)
+        elif job.state == "running":
+            self._job_abort = reason
+        else:
+            raise CommandRefused(f"job {job_id} is {job.state}: there is nothing to abort")
+        self._changed()
+        return job
+
+    def snapshot(self) -> dict[str, Any]:
+        """Everything a reader shows, as plain values."""
+        state = self.machine.current
+        job = self.job
+        return {
+            "cell": self.cell_name,
+            "state": state.value,
+            "state_number": state.number,
+            "mode": self.machine.mode.name.title(),
+            "mode_number": int(self.machine.mode),
+            "allowed": [c.name.title() for c in allowed(state)],
+            "execute_state": self.cycle_state if state is State.EXECUTE else "",
+            "stop_reason": self.stop_reason,
+            "aborts": self.aborts,
+            "last_command": self.last_command,
+            "recipe": self.runner.recipe.name if self.runner is not None else "",
+            "job": job.as_dict() if job is not None else None,
+            "counters": self.store.counters(),
+        }
+
+    def close(self) -> None:
+        """Stop the worker (a running cycle is e-stopped and secured) and close the cell."""
+        self._closing = True
+        self.estop.request("shutdown", "cell serve is shutting down")
+        if self._thread.is_alive():
+            self._thread.join(timeout=120)
+        self._close_runner()
+
+    # ------------------------------------------------------------------ the worker
+
+    def _state_entered(self, state: State) -> None:
+        if state is State.ABORTING:
+            self.aborts += 1
+        self._changed()
+
+    def _changed(self) -> None:
+        for listener in list(self.listeners):
+            try:
+                listener()
+            except Exception:  # a reader's failure never stops production
+                log.exception("listener failed")
+
+    def _work(self) -> None:
+        generation = self.machine.generation
+        acts = {
+            State.RESETTING: self._resetting,
+            State.STARTING: self._starting,
+            State.EXECUTE: self._execute_part,
+            State.COMPLETING: self._completing,
+            State.ABORTING: self._aborting,
+            State.CLEARING: self.estop.reset,
+        }
+        while not self._closing:
+            state = self.machine.current
+            if not state.acting and state is not State.EXECUTE:
+                generation = self.machine.wait_change(generation, 0.5)
+                continue
+            try:
+                acts.get(state, lambda: None)()
+                if state is not State.EXECUTE:
+                    self.machine.state_complete(state)
+            except Exception as exc:  # whatever broke, the machine ends in Aborted, saying why
+                self._fault(f"{state.value}: {exc}")
+                if state is State.ABORTING:
+                    self.machine.state_complete(State.ABORTING)
+
+    def _fault(self, reason: str) -> None:
+        log.error("abort: %s", reason)
+        self.stop_reason = reason
+        try:
+            self.machine.command(Command.ABORT)
+        except CommandRefused:
+            pass  # already aborting
+        self.estop.request("fault", reason)
+
+    def _resetting(self) -> None:
+        load_cell(self.cell_path)  # a broken config fails the reset, naming file and field
+        self.stop_reason = ""
+        if self.runner is None and self.job is not None:
+            self._open(resolve_recipe(self.job.recipe))
+
+    def _starting(self) -> None:
+        job = self.store.next_job()
+        if job is None:
+            raise CellError("no job to start")
+        path = resolve_recipe(job.recipe)
+        try:
+            recipe = load_recipe(path)
+        except CellError as exc:
+            self.store.set_job_state(job.id, "aborted", f"recipe refused: {exc}")
+            raise
+        if self.runner is None or self.runner.recipe.content_hash() != recipe.content_hash():
+            self._open(path)
+        self.job = self.store.set_job_state(job.id, "running")
+        self._job_abort = None
+        self._changed()
+
+    def _open(self, recipe_path: Path) -> None:
+        self._close_runner()
+        self.estop.reset()
+        runner = Runner(recipe_path, self.cell_path, self.seed, self.estimator, self.log_dir,
+                        estop=self.estop)  # fmt: skip
+        runner.observers.append(self._cycle_entered)
+        self.runner = runner
+
+    def _close_runner(self) -> None:
+        runner, self.runner = self.runner, None
+        if runner is not None:
+            runner.close()
+
+    def _cycle_entered(self, _cycle: int, state: str) -> None:
+        self.cycle_state = state
+        self._changed()
+
+    def _execute_part(self) -> None:
+        job, runner = self.job, self.runner
+        assert job is not None and runner is not None, "Execute without a job or an open cell"
+        if self._job_abort is not None or job.remaining == 0:
+            if self._job_abort is not None:
+                self.job = self.store.set_job_state(job.id, "aborted", self._job_abort)
+            self.machine.state_complete(State.EXECUTE)
+            return
+        cycle = job.done  # the part's seed index: a job replays `cell run` cycle for cycle
+        run_id = runner.new_run_id(cycle)
+        self.store.begin_part(job, run_id, self.machine.mode.name.title())
+        result = runner.run_cycle(cycle, run_id)
+        self.store.finish_part(run_id, result.as_json())
+        self.job = self.store.job(job.id)
+        self.cycle_state = ""
+        self._changed()
+        if result.outcome != "success" and not _part_failure(result):
+            self._fault(result.cause)
+
+    def _completing(self) -> None:
+        if self.job is not None and self.job.state == "running":
+            self.job = self.store.set_job_state(self.job.id, "ended")
+
+    def _aborting(self) -> None:
+        self._close_runner()
+
+    def _reconcile(self) -> tuple[int, int]:
+        """Settle the parts a crash left running, from the log index (module doc)."""
+        try:
+            entries = logindex.read(self.log_dir)
+        except CellError:
+            entries = []
+        return self.store.reconcile({e["run_id"]: e for e in entries})
+
+
+def _part_failure(result: CycleResult) -> bool:
+    """A failed part the process caused (the machine is fine), not a fault of the machine."""
+    return result.failure_kind in PART_FAILURES
