@@ -80,6 +80,7 @@ class ProductionService:
         self.last_command = ""
         self.listeners: list[Callable[[], None]] = []
         self._job_abort: str | None = None
+        self._chosen: int | None = None  # the job StartJob named, run before the queue's
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
@@ -93,7 +94,7 @@ class ProductionService:
 
     def command(self, cmd: Command, who: str = "") -> State:
         """Apply a PackML command; raises :class:`CommandRefused` where it is not allowed."""
-        if cmd is Command.START and self.store.next_job() is None:
+        if cmd is Command.START and self._next_job() is None:
             raise CommandRefused("Start needs a job: store one first (StoreJob)")
         state = self.machine.command(cmd)
         self.last_command = f"{cmd.name.title()} by {who or 'unknown'} → {state.value}"
@@ -118,6 +119,14 @@ class ProductionService:
         job = self.store.add_job(recipe, quantity)
         self._changed()
         return job
+
+    def start_job(self, job_id: int, who: str = "") -> State:
+        """Run job ``job_id`` next and Start (the cell must be Idle: Reset it first)."""
+        job = self.store.job(job_id)
+        if job.state not in ("stored", "running"):
+            raise CommandRefused(f"job {job_id} is {job.state}: only a stored job can start")
+        self._chosen = job_id
+        return self.command(Command.START, who)
 
     def abort_job(self, job_id: int, who: str = "") -> Job:
         """Abort a job: a stored one never runs; the running one ends after its current part."""
@@ -213,8 +222,17 @@ class ProductionService:
         if self.runner is None and self.job is not None:
             self._open(resolve_recipe(self.job.recipe))
 
+    def _next_job(self) -> Job | None:
+        """The job StartJob named, if it is still runnable; else the queue's next."""
+        if self._chosen is not None:
+            job = self.store.job(self._chosen)
+            if job.state in ("stored", "running"):
+                return job
+        return self.store.next_job()
+
     def _starting(self) -> None:
-        job = self.store.next_job()
+        job = self._next_job()
+        self._chosen = None
         if job is None:
             raise CellError("no job to start")
         path = resolve_recipe(job.recipe)
