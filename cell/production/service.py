@@ -94,7 +94,8 @@ class ProductionService:
 
     def command(self, cmd: Command, who: str = "") -> State:
         """Apply a PackML command; raises :class:`CommandRefused` where it is not allowed."""
-        if cmd is Command.START and self._next_job() is None:
+        starting = cmd is Command.START and cmd in allowed(self.machine.current)
+        if starting and self._next_job() is None:
             raise CommandRefused("Start needs a job: store one first (StoreJob)")
         state = self.machine.command(cmd)
         self.last_command = f"{cmd.name.title()} by {who or 'unknown'} → {state.value}"

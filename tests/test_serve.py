@@ -1,0 +1,107 @@
+"""`cell serve` driven by a PLC over OPC UA: jobs of parts on the simulated cell, Hold and
+Unhold midway, a second recipe without a restart, refusals as status codes."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+import subprocess
+import sys
+
+import pytest
+from asyncua import ua
+
+from cell.logs import index as logindex
+from tests.plc import Plc, free_port
+
+
+def _serve(tmp_path, port: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "cell.cli", "serve", "--cell", "sim", "--endpoint",
+         f"opc.tcp://127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"), "--log-dir",
+         str(tmp_path / "logs"), "--seed", "7", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        out, _ = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out
+
+
+async def _reset_to_idle(plc: Plc) -> None:
+    assert await plc.command("Reset") == "Resetting"
+    await plc.wait_state("Idle")
+
+
+async def _plc_session(endpoint: str) -> dict:
+    seen: dict = {}
+    async with Plc(endpoint) as plc:
+        assert await plc.read("Status/State") == "Stopped"
+        assert "usb_c" in await plc.read("Recipes/Available")
+        # refusals are status codes, with the reason readable
+        with pytest.raises(ua.UaStatusCodeError) as refused:
+            await plc.command("Start")
+        assert refused.value.code == ua.StatusCodes.BadInvalidState
+        assert "Start is not allowed in Stopped" in await plc.read("Status/LastCommand")
+        with pytest.raises(ua.UaStatusCodeError) as bad_job:
+            await plc.store_job("no_such_connector", 3)
+        assert bad_job.value.code == ua.StatusCodes.BadInvalidArgument
+
+        job = await plc.store_job("usb_c", 20)
+        await _reset_to_idle(plc)
+        assert await plc.start_job(job) == "Starting"
+        await plc.wait_state("Execute")
+        await plc.wait_for("Admin/ProdProcessedCount", lambda n: n >= 5, "5 parts")
+        assert await plc.command("Hold") == "Holding"
+        await plc.wait_state("Held")
+        held_at = await plc.read("Admin/ProdProcessedCount")
+        await asyncio.sleep(3.0)  # a held cell produces nothing
+        seen["held_parts"] = (held_at, await plc.read("Admin/ProdProcessedCount"))
+        assert await plc.command("Unhold") == "Unholding"
+        await plc.wait_state("Complete")
+        seen["first"] = {
+            "processed": await plc.read("Admin/ProdProcessedCount"),
+            "good": await plc.read("Admin/ProdGoodCount"),
+            "job": await plc.json("Jobs/Current"),
+            "recent": await plc.json("Results/Recent"),
+            "loaded": await plc.read("Recipes/Loaded"),
+        }
+        # another recipe, same server
+        second = await plc.store_job("lightning", 3)
+        await _reset_to_idle(plc)
+        await plc.start_job(second)
+        await plc.wait_state("Complete")
+        seen["second"] = {"job": await plc.json("Jobs/Current"),
+                          "loaded": await plc.read("Recipes/Loaded"),
+                          "last": await plc.json("Results/Last")}  # fmt: skip
+    return seen
+
+
+def test_a_plc_runs_two_jobs_with_a_hold_midway_on_the_simulated_cell(tmp_path):
+    port = free_port()
+    proc = _serve(tmp_path, port)
+    try:
+        seen = asyncio.run(_plc_session(f"opc.tcp://127.0.0.1:{port}"))
+    finally:
+        output = _stop(proc)
+    assert proc.returncode == 0, output
+    held_before, held_after = seen["held_parts"]
+    assert held_before == held_after and 5 <= held_before < 20
+    first = seen["first"]
+    assert first["job"]["done"] == 20 and first["job"]["state"] == "ended"
+    assert first["processed"] == 20 and first["good"] >= 19 and first["loaded"] == "usb_c"
+    assert len(first["recent"]) == 20 and {r["job_id"] for r in first["recent"]} == {1}
+    assert all(r["error"]["trans_mm"] < 0.5 for r in first["recent"] if r["error"])
+    second = seen["second"]
+    assert second["job"]["recipe"] == "lightning" and second["job"]["done"] == 3
+    assert second["loaded"] == "lightning" and second["last"]["job_id"] == 2
+    # every part's log is in the index, each once
+    entries = logindex.read(tmp_path / "logs")
+    assert len(entries) == 23 and logindex.verify(tmp_path / "logs") == []
