@@ -105,3 +105,59 @@ def test_a_plc_runs_two_jobs_with_a_hold_midway_on_the_simulated_cell(tmp_path):
     # every part's log is in the index, each once
     entries = logindex.read(tmp_path / "logs")
     assert len(entries) == 23 and logindex.verify(tmp_path / "logs") == []
+
+
+async def _device_killed_session(service, endpoint: str) -> dict:
+    from cell.production.opcua_server import CellServer
+
+    server = CellServer(service, endpoint)
+    await server.start()
+    seen: dict = {}
+    try:
+        async with Plc(endpoint) as plc:
+            job = await plc.store_job("usb_c", 3)
+            await _reset_to_idle(plc)
+            await plc.start_job(job)
+            await plc.wait_for("Status/State", lambda v: v in ("Aborted", "Complete"), "an end")
+            seen["reason"] = await plc.read("Status/StopReason")
+            seen["allowed"] = await plc.read("Status/AllowedCommands")
+            assert await plc.command("Clear") == "Clearing"
+            await plc.wait_state("Stopped")
+            await _reset_to_idle(plc)  # the cell is opened again: the simulators are back
+            assert await plc.command("Start") == "Starting"  # the interrupted job resumes
+            await plc.wait_state("Complete")
+            seen["job"] = await plc.json("Jobs/Current")
+            seen["recent"] = await plc.json("Results/Recent")
+            seen["defective"] = await plc.read("Admin/ProdDefectiveCount")
+    finally:
+        await server.stop()
+    return seen
+
+
+def test_a_device_killed_during_execute_aborts_naming_it_and_clear_reset_recovers(tmp_path):
+    from cell.production.service import ProductionService
+    from cell.production.store import ProductionStore
+    from tests.test_loopback_cell import loopback_cell
+
+    store = ProductionStore(tmp_path / "state" / "production.sqlite")
+    service = ProductionService(loopback_cell(tmp_path), store, tmp_path / "logs", seed=1)
+    killed: list[int] = []
+
+    def kill_ft_in_second_insertion(cycle: int, state: str) -> None:
+        if cycle == 1 and state == "stiffness_insert" and not killed:
+            killed.append(cycle)
+            service.runner.environment.kill("ft300")
+
+    service.cycle_observers.append(kill_ft_in_second_insertion)
+    service.start()
+    try:
+        seen = asyncio.run(_device_killed_session(service, f"opc.tcp://127.0.0.1:{free_port()}"))
+    finally:
+        service.close()
+    assert killed == [1]
+    assert "FT 300" in seen["reason"] and "stiffness_insert" in seen["reason"], seen["reason"]
+    assert seen["allowed"] == ["Clear"]
+    assert seen["job"]["done"] == 3 and seen["job"]["state"] == "ended"
+    outcomes = [(r["part"], r["outcome"], r["failure_kind"]) for r in reversed(seen["recent"])]
+    assert outcomes == [(1, "success", ""), (2, "failed", "device"), (3, "success", "")]
+    assert seen["defective"] == 1

@@ -79,8 +79,11 @@ class ProductionService:
         self.aborts = 0  # a counter readers watch to raise one alarm per abort
         self.last_command = ""
         self.listeners: list[Callable[[], None]] = []
+        #: told ``(cycle, state)`` of every state each cycle enters, on the worker thread
+        self.cycle_observers: list[Callable[[int, str], None]] = []
         self._job_abort: str | None = None
         self._chosen: int | None = None  # the job StartJob named, run before the queue's
+        self._cycle_index = 0  # the running cycle's index within its job (its seed index)
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
@@ -261,8 +264,10 @@ class ProductionService:
         if runner is not None:
             runner.close()
 
-    def _cycle_entered(self, _cycle: int, state: str) -> None:
+    def _cycle_entered(self, _cycle, state: str) -> None:
         self.cycle_state = state
+        for observer in list(self.cycle_observers):
+            observer(self._cycle_index, state)
         self._changed()
 
     def _execute_part(self) -> None:
@@ -273,7 +278,7 @@ class ProductionService:
                 self.job = self.store.set_job_state(job.id, "aborted", self._job_abort)
             self.machine.state_complete(State.EXECUTE)
             return
-        cycle = job.done  # the part's seed index: a job replays `cell run` cycle for cycle
+        cycle = self._cycle_index = job.done  # the seed index: a job replays `cell run`
         run_id = runner.new_run_id(cycle)
         self.store.begin_part(job, run_id, self.machine.mode.name.title())
         result = runner.run_cycle(cycle, run_id)
