@@ -161,3 +161,49 @@ def test_a_device_killed_during_execute_aborts_naming_it_and_clear_reset_recover
     outcomes = [(r["part"], r["outcome"], r["failure_kind"]) for r in reversed(seen["recent"])]
     assert outcomes == [(1, "success", ""), (2, "failed", "device"), (3, "success", "")]
     assert seen["defective"] == 1
+
+
+async def _start_job_and_wait(endpoint: str, parts: int, at_least: int) -> None:
+    async with Plc(endpoint) as plc:
+        job = await plc.store_job("usb_c", parts)
+        await _reset_to_idle(plc)
+        await plc.start_job(job)
+        await plc.wait_for("Admin/ProdProcessedCount", lambda n: n >= at_least, "parts done")
+
+
+async def _after_restart(endpoint: str) -> dict:
+    async with Plc(endpoint) as plc:
+        seen = {"state": await plc.read("Status/State"),
+                "processed": await plc.read("Admin/ProdProcessedCount"),
+                "job": await plc.json("Jobs/List")}  # fmt: skip
+        await _reset_to_idle(plc)
+        assert await plc.command("Start") == "Starting"
+        await plc.wait_state("Complete")
+        seen["finished"] = await plc.json("Jobs/Current")
+        seen["processed_at_end"] = await plc.read("Admin/ProdProcessedCount")
+    return seen
+
+
+def test_a_sigkill_mid_job_loses_no_result_and_the_job_finishes_after_a_restart(tmp_path):
+    port = free_port()
+    endpoint = f"opc.tcp://127.0.0.1:{port}"
+    proc = _serve(tmp_path, port)
+    try:
+        asyncio.run(_start_job_and_wait(endpoint, parts=8, at_least=3))
+    finally:
+        proc.kill()  # SIGKILL: no clean-up of any kind
+        proc.communicate(timeout=60)
+    indexed_at_kill = len(logindex.read(tmp_path / "logs"))
+    proc = _serve(tmp_path, port)
+    try:
+        seen = asyncio.run(_after_restart(endpoint))
+    finally:
+        output = _stop(proc)
+    assert proc.returncode == 0, output
+    assert seen["state"] == "Stopped"  # a restarted machine waits for Reset
+    assert seen["processed"] == indexed_at_kill >= 3  # the counters equal the logs indexed
+    assert seen["job"][0]["state"] == "running"
+    assert seen["finished"]["done"] == 8 and seen["finished"]["state"] == "ended"
+    entries = logindex.read(tmp_path / "logs")
+    assert seen["processed_at_end"] == len(entries) == 8
+    assert len({e["run_id"] for e in entries}) == 8
