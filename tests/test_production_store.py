@@ -70,3 +70,37 @@ def test_a_file_that_is_not_a_database_is_refused_by_name(tmp_path):
     bad.write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(StoreError, match="p.sqlite: not a usable production database"):
         ProductionStore(bad)
+
+
+def test_the_shift_report_computes_oee_from_states_and_parts(tmp_path):
+    from datetime import UTC, datetime, timedelta
+
+    from cell.production.shift import shift_report
+
+    store = ProductionStore(tmp_path / "p.sqlite")
+    t0 = datetime.now(UTC) - timedelta(seconds=119)
+    for offset, state in [(0, "Stopped"), (10, "Execute"), (70, "Held"), (80, "Execute"),
+                          (110, "Complete")]:  # fmt: skip
+        store.record_state(state, "Production", at=(t0 + timedelta(seconds=offset)).isoformat())
+    job = store.add_job("usb_c", 9)
+    for i in range(9):
+        run = f"r{i}"
+        store.begin_part(store.job(job.id), run, "Production")
+        outcome = "failed" if i == 4 else "success"
+        store.finish_part(run, {**_result(outcome, "estimate: confidence 0.41 below 0.6"),
+                                "cycle_s": 10.0})  # fmt: skip
+    until = (t0 + timedelta(seconds=120)).isoformat()
+    report = shift_report(store, since=t0.isoformat(), until=until, ideal_cycle_s=9.0)
+    assert report["parts"] == 9 and report["good"] == 8
+    assert report["failed_by_cause"] == {"estimate: confidence # below #": 1}
+    assert report["time_in_state_s"]["Execute"] == pytest.approx(90.0)
+    assert report["availability"] == pytest.approx(90 / 120)
+    assert report["performance"] == pytest.approx(9 * 9.0 / 90)
+    assert report["quality"] == pytest.approx(8 / 9)
+    assert report["oee"] == pytest.approx(0.75 * 0.9 * 8 / 9)
+    assert report["median_cycle_s"] == 10.0
+    # without an ideal cycle time the fastest cycles stand in, and the report says so
+    assert (
+        "fastest 5 %"
+        in shift_report(store, since=t0.isoformat(), until=until)["ideal_cycle_source"]
+    )

@@ -4,6 +4,7 @@ Unhold midway, a second recipe without a restart, refusals as status codes."""
 from __future__ import annotations
 
 import asyncio
+import json
 import signal
 import subprocess
 import sys
@@ -105,6 +106,15 @@ def test_a_plc_runs_two_jobs_with_a_hold_midway_on_the_simulated_cell(tmp_path):
     # every part's log is in the index, each once
     entries = logindex.read(tmp_path / "logs")
     assert len(entries) == 23 and logindex.verify(tmp_path / "logs") == []
+    # and the shift report reads the same parts back
+    report = subprocess.run(
+        [sys.executable, "-m", "cell.cli", "report", "shift", "--state-dir",
+         str(tmp_path / "state"), "--json"], capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    shift = json.loads(report.stdout)
+    assert shift["parts"] == 23 and shift["good"] == sum(e["outcome"] == "success" for e in entries)
+    assert 0 < shift["availability"] < 1 and shift["time_in_state_s"]["Held"] > 2.5
+    assert 0 < shift["oee"] <= 1 and shift["median_cycle_s"] > 0
 
 
 async def _device_killed_session(service, endpoint: str) -> dict:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cell.cli.app import CELL_HELP, app, err
+from cell.cli.app import CELL_HELP, _fail, app, err, out
 
 
 @app.command()
@@ -50,3 +50,79 @@ def serve(
         )
 
     asyncio.run(serve_until_stopped(options, ready))
+
+
+report_app = typer.Typer(help="Production reports from cell serve's database.",
+                         no_args_is_help=True)  # fmt: skip
+app.add_typer(report_app, name="report")
+
+
+def _since(value: str | None) -> str | None:
+    """An ISO time, or a span back from now: ``8h``, ``30m``, ``2d``."""
+    from datetime import UTC, datetime, timedelta
+
+    if value is None:
+        return None
+    units = {"m": "minutes", "h": "hours", "d": "days"}
+    if value[-1:] in units and value[:-1].replace(".", "", 1).isdigit():
+        back = timedelta(**{units[value[-1]]: float(value[:-1])})
+        return (datetime.now(UTC) - back).isoformat()
+    try:
+        stamp = datetime.fromisoformat(value)
+    except ValueError:
+        _fail(f"--since {value!r} is neither an ISO time nor a span such as 8h, 30m, 2d")
+    return (stamp if stamp.tzinfo else stamp.replace(tzinfo=UTC)).isoformat()
+
+
+@report_app.command("shift")
+def report_shift(
+    state_dir: Path = typer.Option(Path("production"), help="cell serve's --state-dir"),
+    since: str | None = typer.Option(
+        None, help="start: an ISO time or a span back from now (8h, 30m, 2d); default: all"
+    ),
+    ideal_cycle_s: float | None = typer.Option(
+        None, min=0.001, help="the line's ideal cycle time, s (default: fastest 5 % of cycles)"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print the report as JSON"),
+) -> None:
+    """Parts, good, failed by cause, OEE (availability × performance × quality) and the
+    median cycle time of a shift, from the persisted results."""
+    import json
+
+    from rich.table import Table
+
+    from cell.production.serve import DATABASE_NAME
+    from cell.production.shift import shift_report
+    from cell.production.store import ProductionStore
+
+    db = state_dir / DATABASE_NAME
+    if not db.exists():
+        _fail(f"{db}: no production database (is --state-dir the one cell serve used?)")
+    store = ProductionStore(db)
+    try:
+        report = shift_report(store, _since(since), ideal_cycle_s=ideal_cycle_s)
+    finally:
+        store.close()
+    if as_json:
+        print(json.dumps(report, indent=2))
+        return
+
+    def pct(x: float | None) -> str:
+        return "n/a" if x is None else f"{100 * x:.1f} %"
+
+    t = Table(title=f"shift {report['since'][:19]} → {report['until'][:19]} UTC",
+              show_header=False)  # fmt: skip
+    t.add_row("parts", str(report["parts"]))
+    t.add_row("good / failed", f"{report['good']} / {report['failed']}")
+    for cause, n in report["failed_by_cause"].items():
+        t.add_row("failed", f"{n} × {cause}")
+    med = report["median_cycle_s"]
+    t.add_row("median cycle time", "n/a" if med is None else f"{med:.2f} s")
+    ideal = report["ideal_cycle_s"]
+    t.add_row("ideal cycle time", "n/a" if ideal is None else
+              f"{ideal:.2f} s ({report['ideal_cycle_source']})")  # fmt: skip
+    for key in ("availability", "performance", "quality", "oee"):
+        t.add_row(key.upper() if key == "oee" else key, pct(report[key]))
+    for state, seconds in report["time_in_state_s"].items():
+        t.add_row(f"time in {state}", f"{seconds:.0f} s")
+    out.print(t)

@@ -87,6 +87,7 @@ class ProductionService:
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
+        store.record_state(self.machine.current.value, self.machine.mode.name.title(), "started")
         self._thread = threading.Thread(target=self._work, name="production", daemon=True)
 
     # ------------------------------------------------------------------ what readers call
@@ -178,6 +179,8 @@ class ProductionService:
     def _state_entered(self, state: State) -> None:
         if state is State.ABORTING:
             self.aborts += 1
+        mode = self.machine.mode.name.title()
+        self.store.record_state(state.value, mode, self.stop_reason if state.acting else "")
         self._changed()
 
     def _changed(self) -> None:

@@ -55,6 +55,13 @@ CREATE TABLE IF NOT EXISTS parts (
     finished TEXT
 );
 CREATE INDEX IF NOT EXISTS parts_job ON parts(job_id, status);
+CREATE TABLE IF NOT EXISTS states (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at TEXT NOT NULL,
+    state TEXT NOT NULL,
+    mode TEXT NOT NULL,
+    reason TEXT NOT NULL DEFAULT ''
+);
 """
 
 JOB_STATES = ("stored", "running", "ended", "aborted")
@@ -178,6 +185,21 @@ class ProductionStore:
         args = (state, reason, *([_now()] if stamp else []), job_id)
         self._write(f"UPDATE jobs SET state = ?, reason = ?{extra} WHERE id = ?", args)
         return self.job(job_id)
+
+    # ------------------------------------------------------------------ state history
+
+    def record_state(self, state: str, mode: str, reason: str = "", at: str | None = None) -> None:
+        """Append a PackML state the machine entered (the shift report's availability)."""
+        self._write("INSERT INTO states (at, state, mode, reason) VALUES (?, ?, ?, ?)",
+                    (at or _now(), state, mode, reason))  # fmt: skip
+
+    def states_since(self, since: str | None = None) -> list[dict[str, Any]]:
+        """The states entered since ``since`` (ISO time), oldest first, with the one in force
+        at ``since`` first (so the time from ``since`` is accounted to it)."""
+        before = self._rows("SELECT * FROM states WHERE at < ? ORDER BY id DESC LIMIT 1",
+                            (since or "",))  # fmt: skip
+        rows = self._rows("SELECT * FROM states WHERE at >= ? ORDER BY id", (since or "",))
+        return [dict(r) for r in [*before, *rows]]
 
     # ------------------------------------------------------------------ parts
 
