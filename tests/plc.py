@@ -22,8 +22,9 @@ def free_port() -> int:
 class Plc:
     """Methods and variables of the cell's namespace by name (``"Status/State"``)."""
 
-    def __init__(self, endpoint: str):
+    def __init__(self, endpoint: str, secure=None):
         self.client = Client(endpoint, timeout=30)
+        self.secure = secure  # an async callable that configures the client's security
 
     async def __aenter__(self) -> Plc:
         await self.connect()
@@ -32,6 +33,8 @@ class Plc:
     async def connect(self, deadline_s: float = 120.0) -> None:
         """Connect, retrying while the server starts (imports and warm-up take a while)."""
         end = time.monotonic() + deadline_s
+        if self.secure is not None:
+            await self.secure(self.client)
         while True:
             try:
                 await self.client.connect()

@@ -22,6 +22,14 @@ def serve(
     log_dir: Path = typer.Option(Path("logs"), help="folder of the cycle logs"),
     seed: int = typer.Option(0, help="simulation seed (the simulated cells)"),
     estimator: str | None = typer.Option(None, help="estimator plugin (default: the cell's)"),
+    users: Path | None = typer.Option(
+        None,
+        help="users file (`cell users add`): with --cert-dir, a secure endpoint "
+        "(Basic256Sha256 sign-and-encrypt, no anonymous access); required beyond loopback",
+    ),
+    cert_dir: Path | None = typer.Option(
+        None, help="folder of the server's certificate and key (generated on first use)"
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="log every command and abort"),
 ) -> None:
     """Run the cell all shift as a PackML machine served over OPC UA.
@@ -40,7 +48,14 @@ def serve(
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")  # fmt: skip
     for noisy in ("asyncua", "transitions"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
-    options = ServeOptions(cell, endpoint, state_dir, log_dir, seed, estimator)
+    security = None
+    if (users is None) != (cert_dir is None):
+        _fail("--users and --cert-dir go together: a secure endpoint needs both")
+    if users is not None:
+        from cell.production.opcua_security import Security
+
+        security = Security(users, cert_dir)
+    options = ServeOptions(cell, endpoint, state_dir, log_dir, seed, estimator, security)
 
     def ready(service) -> None:
         err.print(
@@ -126,3 +141,43 @@ def report_shift(
     for state, seconds in report["time_in_state_s"].items():
         t.add_row(f"time in {state}", f"{seconds:.0f} s")
     out.print(t)
+
+
+users_app = typer.Typer(help="Users of cell serve: who may watch, who may command.",
+                        no_args_is_help=True)  # fmt: skip
+app.add_typer(users_app, name="users")
+
+
+@users_app.command("add")
+def users_add(
+    file: Path = typer.Argument(..., help="users file (created if missing)"),
+    name: str = typer.Argument(..., help="user name (one word)"),
+    role: str = typer.Option("viewer", help="viewer (reads) or operator (also commands)"),
+    password_stdin: bool = typer.Option(
+        False, "--password-stdin", help="read the password from stdin (scripts)"
+    ),
+) -> None:
+    """Add or replace a user; the file keeps only a scrypt hash of the password."""
+    import getpass
+    import sys
+
+    from cell.production.users import add_user
+
+    if password_stdin:
+        password = sys.stdin.readline().rstrip("\n")
+    else:
+        password = getpass.getpass(f"password for {name}: ")
+        if getpass.getpass("again: ") != password:
+            _fail("the two passwords differ")
+    add_user(file, name, role, password)
+    err.print(f"{file}: {name} ({role})", highlight=False)
+
+
+@users_app.command("list")
+def users_list(file: Path = typer.Argument(..., help="users file")) -> None:
+    """The users of a file and their roles (never their hashes)."""
+    from cell.production.users import Users
+
+    users = Users(file)
+    for name in users.names():
+        out.print(f"{name}\t{users.role_of(name)}", highlight=False)
