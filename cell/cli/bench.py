@@ -419,3 +419,22 @@ def bench_soak(
     show(out, t)
     out.print(f"success {ok}/{cycles}; memory {marks[0][2]:.0f} -> {marks[-1][2]:.0f} MB")
     raise typer.Exit(0 if ok == cycles else 1)
+
+
+@bench_app.command("serve")
+def bench_serve(
+    parts: int = typer.Option(50, min=2, help="parts in the served job (and cell run cycles)"),
+    rounds: int = typer.Option(20, min=1, help="rounds of Reset, Abort, Clear for latency"),
+    recipe: str = typer.Option("usb_c", help="connector recipe name"),
+    seed: int = typer.Option(0),
+    cell: str = typer.Option("sim", help=CELL_HELP),
+    out_dir: Path | None = typer.Option(None, "--out", help="write the table here (md, csv)"),
+    json_out: bool = typer.Option(False, "--json", help="print the table as JSON"),
+) -> None:
+    """What serving over OPC UA costs: command-to-state latency (median, p95), parts per
+    minute under cell serve against cell run (same recipe and seed), and the server's
+    memory after the first and the last part (a leak shows as growth)."""
+    from bench.serve import bench_serve as run_bench
+
+    table = run_bench(recipe, parts, rounds, seed, cell)
+    _bench_report(table, out_dir, "serve", json_out, {"parts": parts, "seed": seed})
