@@ -9,6 +9,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from cell.logs.replay import image_pixels
 from cell.runner import Runner
 from plugins.logger.schemas import TOPICS
 from tests.conftest import CONNECTORS, SIM_CELL
@@ -63,9 +64,9 @@ def test_cycle_log_has_every_topic_with_decoded_content(successful_cycle):
     ]
     for topic in ("/tactile/peg", "/tactile/hole", "/tactile/background"):
         ((_, img),) = msgs[topic]
-        assert (img.width, img.height, img.encoding) == (320, 240, "rgb8")
-        pixels = np.frombuffer(img.data, np.uint8).reshape(240, 320, 3)
-        assert pixels.std() > 1.0
+        assert img.format == "png"
+        pixels = image_pixels("foxglove.CompressedImage", img, topic)
+        assert pixels.shape == (240, 320, 3) and pixels.std() > 1.0
     ((_, est),) = msgs["/cell/estimate"]
     assert est["confidence"] >= 0.6 and est["oracle"] is False
     assert est["T_sp_sh"]["x_mm"] == pytest.approx(successful_cycle.estimate["x_mm"])
@@ -90,3 +91,22 @@ def test_log_is_renamed_from_part_when_finished(successful_cycle):
     path = Path(successful_cycle.log)
     assert path.suffix == ".mcap" and path.exists()
     assert not path.with_name(path.name + ".part").exists()
+
+
+def test_tactile_images_are_logged_losslessly_as_png_and_raw_images_still_read(rng):
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+    from cell.errors import LogError
+    from plugins.logger.mcap_logger import encode_png
+
+    image = rng.integers(0, 256, (240, 320, 3), dtype=np.uint8)
+    png = CompressedImage(format="png", data=encode_png(image))
+    assert np.array_equal(image_pixels("foxglove.CompressedImage", png, "t"), image)
+    raw = RawImage(width=320, height=240, encoding="rgb8", step=960, data=image.tobytes())
+    assert np.array_equal(image_pixels("foxglove.RawImage", raw, "t"), image)  # older logs
+    with pytest.raises(LogError, match="t: a tactile image is not a readable PNG"):
+        image_pixels("foxglove.CompressedImage", CompressedImage(format="png", data=b"x"), "t")
+    with pytest.raises(LogError, match="not 320×240 rgb8"):
+        image_pixels("foxglove.RawImage", RawImage(width=320, height=240, encoding="rgb8",
+                                                   data=b"short"), "t")  # fmt: skip

@@ -77,6 +77,23 @@ def _pose(d: dict[str, float]) -> SE2:
     return SE2(d["x_mm"], d["y_mm"], d["theta_deg"])
 
 
+def image_pixels(schema_name: str, img, where) -> np.ndarray:
+    """The RGB pixels (H, W, 3, uint8) of a logged image: a ``foxglove.CompressedImage`` (PNG,
+    today's logs) or a ``foxglove.RawImage`` (rgb8, older logs)."""
+    if schema_name == "foxglove.CompressedImage":
+        import cv2
+
+        if img.format != "png":
+            raise LogError(f"{where}: tactile image format {img.format!r}, expected png")
+        bgr = cv2.imdecode(np.frombuffer(img.data, np.uint8), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise LogError(f"{where}: a tactile image is not a readable PNG")
+        return np.ascontiguousarray(bgr[..., ::-1])
+    if img.encoding != "rgb8" or len(img.data) != img.height * img.width * 3:
+        raise LogError(f"{where}: a tactile image is not {img.width}×{img.height} rgb8")
+    return np.frombuffer(img.data, np.uint8).reshape(img.height, img.width, 3).copy()
+
+
 def logged_frames(log: RunLog) -> dict[str, TactileFrame]:
     """The last peg, hole and background frames of a log, with their logged scale."""
     decode = DecoderFactory()
@@ -92,8 +109,7 @@ def logged_frames(log: RunLog) -> dict[str, TactileFrame]:
             continue
         m = msgs[-1]
         schema = next(s for s in log.schemas.values() if s.name == m.schema)
-        img = decode.decoder_for("protobuf", schema)(m.data)
-        pixels = np.frombuffer(img.data, np.uint8).reshape(img.height, img.width, 3).copy()
+        pixels = image_pixels(schema.name, decode.decoder_for("protobuf", schema)(m.data), log.path)
         if kind not in scales:
             raise LogError(f"{log.path}: no scale logged for the {kind} frame")
         out[kind] = TactileFrame(

@@ -1,7 +1,8 @@
 """Schemas of the run log's channels.
 
 Pictures, clouds, transforms and text use Foxglove's well-known protobuf schemas
-(``foxglove.RawImage``, ``foxglove.PointCloud``, ``foxglove.FrameTransform``, ``foxglove.Log``)
+(``foxglove.CompressedImage`` PNG, ``foxglove.PointCloud``, ``foxglove.FrameTransform``,
+``foxglove.Log``)
 so the file opens in the Foxglove app with images and 3-D panels. The cell's own records
 (state transitions, estimate, wrench, outcome) are JSON with a JSON Schema, which Foxglove
 plots and shows as raw messages.
@@ -137,9 +138,9 @@ TOPICS = {
     topics.SAFE: SAFE_SCHEMA,
     topics.TACTILE_INFO: TACTILE_INFO_SCHEMA,
     topics.LOG: "foxglove.Log",
-    topics.TACTILE_PEG: "foxglove.RawImage",
-    topics.TACTILE_HOLE: "foxglove.RawImage",
-    topics.TACTILE_BACKGROUND: "foxglove.RawImage",
+    topics.TACTILE_PEG: "foxglove.CompressedImage",  # PNG (lossless); older logs: RawImage
+    topics.TACTILE_HOLE: "foxglove.CompressedImage",
+    topics.TACTILE_BACKGROUND: "foxglove.CompressedImage",
     topics.PEG_POINTS: "foxglove.PointCloud",
     topics.HOLE_POINTS: "foxglove.PointCloud",
     "/tf": "foxglove.FrameTransform",
