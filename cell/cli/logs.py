@@ -127,8 +127,42 @@ def logs_ls(
         return
     for r in rows:
         cause = r["cause"] if r["outcome"] != "success" else ""
-        print(f"{r['start'][:19]}  {r['outcome']:8s}  {r['recipe']:12s}  {r['file']}  {cause}")
+        name = f"{r['file']} (pruned)" if "pruned" in r else r["file"]
+        print(f"{r['start'][:19]}  {r['outcome']:8s}  {r['recipe']:12s}  {name}  {cause}")
     err.print(f"{len(rows)} run(s)")
+
+
+@logs_app.command("prune")
+def logs_prune(
+    log_dir: Path = LOG_DIR_OPTION,
+    max_age_days: float | None = typer.Option(
+        None, help="remove successful cycles' logs older than this (days)"
+    ),
+    keep_failed_days: float | None = typer.Option(
+        None, help="remove failed cycles' logs older than this (days; at least --max-age-days)"
+    ),
+    max_total_mb: float | None = typer.Option(
+        None, help="then remove the oldest (successful first) until the logs fit in this (MB)"
+    ),
+    dry_run: bool = typer.Option(False, "--dry-run", help="say what would go, remove nothing"),
+    json_out: bool = typer.Option(False, "--json", help="print the report as JSON"),
+) -> None:
+    """Keep the log folder within its disk budget: remove old logs, failed cycles' last. The
+    index keeps every line; a removed log is listed as pruned (a signed ledger,
+    pruned.jsonl), and `cell logs verify` accepts it as such."""
+    from cell.logs.retention import RetentionPolicy, prune
+
+    _require_log_dir(log_dir)
+    report = prune(log_dir, RetentionPolicy(max_age_days, keep_failed_days, max_total_mb),
+                   dry_run=dry_run)  # fmt: skip
+    if json_out:
+        sys.stdout.write(json.dumps(report.as_dict(), indent=2) + "\n")
+        return
+    verb = "would remove" if dry_run else "removed"
+    for name, reason in report.removed:
+        print(f"{verb} {name}  ({reason})")
+    err.print(f"{verb} {len(report.removed)} log(s), {report.freed_bytes / 1e6:.1f} MB; kept "
+              f"{report.kept}, {report.kept_bytes / 1e6:.1f} MB")  # fmt: skip
 
 
 @logs_app.command("stats")

@@ -162,11 +162,14 @@ def _lines(path: Path, problems: list[Problem]) -> list[bytes]:
 def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
     """Check the chain, every line's signature, the anchor (truncation), every listed file's
     SHA-256, and unlisted log files."""
+    from cell.logs import pruned as ledger
+
     path = log_dir / INDEX_NAME
     problems: list[Problem] = []
     prev: str | None = GENESIS
     seq = 0
     listed = set()
+    gone = ledger.read(log_dir) if check_files else {}
     for no, raw in enumerate(_lines(path, problems), 1):
         where = f"{INDEX_NAME} line {no}"
         entry, why = damage(raw)
@@ -191,8 +194,11 @@ def verify(log_dir: Path, check_files: bool = True) -> list[Problem]:
         listed.add(name)
         if check_files:
             f_path = log_dir / name
-            if not f_path.is_file():
+            pruned = gone.get(name, {}).get("sha256") == entry["sha256"]
+            if not f_path.is_file() and not pruned:
                 problems.append(Problem(where, f"log {name} is missing (deleted)"))
+            elif not f_path.is_file():
+                pass  # removed by the retention, as its signed ledger line says
             elif file_sha256(f_path) != entry["sha256"]:
                 problems.append(Problem(where, f"log {name} was modified (SHA-256 differs)"))
     problems += _check_anchor(log_dir, seq, prev)

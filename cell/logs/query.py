@@ -50,8 +50,13 @@ def parse_since(text: str, now: datetime | None = None) -> datetime:
 def select(
     log_dir: Path, failed: bool = False, recipe: str | None = None, since: str | None = None
 ) -> list[dict[str, Any]]:
-    """Index entries filtered by outcome, recipe and start time (``parse_since``, inclusive)."""
-    rows = logindex.read(log_dir)
+    """Index entries filtered by outcome, recipe and start time (``parse_since``, inclusive);
+    an entry whose log the retention removed has ``pruned`` set (its ledger line)."""
+    from cell.logs import pruned as ledger
+
+    gone = ledger.read(log_dir)
+    rows = [dict(r, pruned=gone[r["file"]]) if r["file"] in gone else r
+            for r in logindex.read(log_dir)]  # fmt: skip
     if failed:
         rows = [r for r in rows if r.get("outcome") != "success"]
     if recipe:

@@ -65,8 +65,11 @@ def logs_to_replay(paths: list[Path], failed_only: bool = False) -> list[Path]:
         if not p.is_dir():
             files.append(p)
             continue
-        entries = logindex.read(p)
-        names = [e["file"] for e in entries if not failed_only or e.get("outcome") != "success"]
+        from cell.logs import pruned as ledger
+
+        entries, gone = logindex.read(p), ledger.read(p)  # a pruned log is not there to replay
+        wanted = [e for e in entries if not failed_only or e.get("outcome") != "success"]
+        names = [e["file"] for e in wanted if e["file"] not in gone]
         if not entries:  # no index: every finished log in the folder
             names = sorted(f.name for f in p.glob("*.mcap"))
         files += [p / n for n in names]
