@@ -217,3 +217,37 @@ def test_a_sigkill_mid_job_loses_no_result_and_the_job_finishes_after_a_restart(
     entries = logindex.read(tmp_path / "logs")
     assert seen["processed_at_end"] == len(entries) == 8
     assert len({e["run_id"] for e in entries}) == 8
+
+
+def test_the_cell_holds_before_the_log_disk_fills_and_goes_on_once_there_is_room(tmp_path):
+    from cell.production.packml import Command, State
+    from cell.production.service import ProductionService
+    from cell.production.store import ProductionStore
+    from tests.conftest import wait_until
+
+    free = {"bytes": 10**10}
+    store = ProductionStore(tmp_path / "state" / "production.sqlite")
+    service = ProductionService("sim", store, tmp_path / "logs", seed=2, min_free_mb=500,
+                                free_bytes=lambda _path: free["bytes"])  # fmt: skip
+
+    def fill_the_disk_after_part_2(cycle: int, state: str) -> None:
+        if cycle == 1 and state == "done":
+            free["bytes"] = 120 * 10**6
+
+    service.cycle_observers.append(fill_the_disk_after_part_2)
+    service.start()
+    try:
+        job = service.store_job("usb_c", 4)
+        service.command(Command.RESET)
+        wait_until(lambda: service.machine.current is State.IDLE, "Idle", 120)
+        service.start_job(job.id)
+        wait_until(lambda: service.machine.current is State.HELD, "held on low disk", 300)
+        held = service.snapshot()
+        free["bytes"] = 10**10  # space freed
+        service.command(Command.UNHOLD)
+        wait_until(lambda: service.machine.current is State.COMPLETE, "Complete", 300)
+    finally:
+        service.close()
+    assert held["job"]["done"] == 2 and "low disk: 120 MB free" in held["stop_reason"]
+    assert service.store.job(job.id).done == 4
+    assert len(logindex.read(tmp_path / "logs")) == 4

@@ -30,6 +30,18 @@ def serve(
     cert_dir: Path | None = typer.Option(
         None, help="folder of the server's certificate and key (generated on first use)"
     ),
+    min_free_mb: float = typer.Option(
+        500.0, min=0, help="hold before a part when the log folder's disk has less free (MB)"
+    ),
+    max_age_days: float | None = typer.Option(
+        None, help="retention: remove successful cycles' logs older than this (days)"
+    ),
+    keep_failed_days: float | None = typer.Option(
+        None, help="retention: remove failed cycles' logs older than this (days)"
+    ),
+    max_log_mb: float | None = typer.Option(
+        None, help="retention: keep the log folder within this size (MB), oldest out first"
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="log every command and abort"),
 ) -> None:
     """Run the cell all shift as a PackML machine served over OPC UA.
@@ -55,7 +67,13 @@ def serve(
         from cell.production.opcua_security import Security
 
         security = Security(users, cert_dir)
-    options = ServeOptions(cell, endpoint, state_dir, log_dir, seed, estimator, security)
+    retention = None
+    if (max_age_days, keep_failed_days, max_log_mb) != (None, None, None):
+        from cell.logs.retention import RetentionPolicy
+
+        retention = RetentionPolicy(max_age_days, keep_failed_days, max_log_mb)
+    options = ServeOptions(cell, endpoint, state_dir, log_dir, seed, estimator, security,
+                           min_free_mb, retention)  # fmt: skip
 
     def ready(service) -> None:
         err.print(

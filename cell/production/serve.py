@@ -31,6 +31,8 @@ class ServeOptions:
     seed: int = 0
     estimator: str | None = None
     security: object | None = None  # an opcua_security.Security, or None: anonymous
+    min_free_mb: float = 500.0  # hold before a part when the log disk has less free
+    retention: object | None = None  # a cell.logs.retention.RetentionPolicy, applied per part
 
 
 def endpoint_host(endpoint: str) -> str:
@@ -71,7 +73,8 @@ async def serve_until_stopped(
     check_exposure(options)
     store = ProductionStore(Path(options.state_dir) / DATABASE_NAME)
     service = ProductionService(options.cell, store, options.log_dir, options.seed,
-                                options.estimator)  # fmt: skip
+                                options.estimator, options.min_free_mb,
+                                options.retention)  # fmt: skip
     server = CellServer(service, options.endpoint, options.security)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()

@@ -25,6 +25,8 @@ cycle state, result) on the thread that made it.
 from __future__ import annotations
 
 import logging
+import math
+import shutil
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +37,7 @@ from cell.estop import EStop
 from cell.failures import FailureKind
 from cell.locate import available
 from cell.logs import index as logindex
+from cell.logs.retention import RetentionPolicy, prune
 from cell.production.packml import (
     Command,
     CommandRefused,
@@ -65,7 +68,14 @@ class ProductionService:
         log_dir: str | Path,
         seed: int = 0,
         estimator: str | None = None,
+        min_free_mb: float = 500.0,
+        retention: RetentionPolicy | None = None,
+        free_bytes: Callable[[Path], int] | None = None,
     ):
+        if not math.isfinite(min_free_mb) or min_free_mb < 0:
+            raise CellError(f"min_free_mb must be a finite number ≥ 0, not {min_free_mb}")
+        self.min_free_mb, self.retention = min_free_mb, retention
+        self._free_bytes = free_bytes or (lambda path: shutil.disk_usage(path).free)
         self.cell_path = resolve_cell(cell)
         self.cell_name = load_cell(self.cell_path).name
         self.store, self.log_dir = store, Path(log_dir)
@@ -281,6 +291,8 @@ class ProductionService:
                 self.job = self.store.set_job_state(job.id, "aborted", self._job_abort)
             self.machine.state_complete(State.EXECUTE)
             return
+        if self._disk_is_low():
+            return
         cycle = self._cycle_index = job.done  # the seed index: a job replays `cell run`
         run_id = runner.new_run_id(cycle)
         self.store.begin_part(job, run_id, self.machine.mode.name.title())
@@ -291,6 +303,26 @@ class ProductionService:
         self._changed()
         if result.outcome != "success" and not _part_failure(result):
             self._fault(result.cause)
+        if self.retention is not None:
+            prune(self.log_dir, self.retention)
+
+    def _disk_is_low(self) -> bool:
+        """Hold before a part whose log might not fit: the log folder's disk has less free
+        than ``min_free_mb``. Unhold tries again (and holds again while it is still low)."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        free_mb = self._free_bytes(self.log_dir) / 1e6
+        if free_mb >= self.min_free_mb:
+            return False
+        self.stop_reason = (
+            f"low disk: {free_mb:.0f} MB free for {self.log_dir}, below the "
+            f"{self.min_free_mb:.0f} MB kept free; free space (`cell logs prune`), then Unhold"
+        )
+        log.warning("hold: %s", self.stop_reason)
+        try:
+            self.machine.command(Command.HOLD)
+        except CommandRefused:
+            pass  # a Stop or Abort overtook it
+        return True
 
     def _completing(self) -> None:
         if self.job is not None and self.job.state == "running":
