@@ -125,12 +125,22 @@ async def _device_killed_session(service, endpoint: str) -> dict:
     seen: dict = {}
     try:
         async with Plc(endpoint) as plc:
+            alarms: list[str] = []
+
+            class Events:
+                def event_notification(self, event) -> None:
+                    alarms.append(event.Message.Text)
+
+            sub = await plc.client.create_subscription(50, Events())
+            await sub.subscribe_events(plc.cell)
             job = await plc.store_job("usb_c", 3)
             await _reset_to_idle(plc)
             await plc.start_job(job)
             await plc.wait_for("Status/State", lambda v: v in ("Aborted", "Complete"), "an end")
             seen["reason"] = await plc.read("Status/StopReason")
             seen["allowed"] = await plc.read("Status/AllowedCommands")
+            await plc.wait_for("Status/State", lambda _v: bool(alarms), "the abort's event", 30)
+            seen["alarms"] = list(alarms)
             assert await plc.command("Clear") == "Clearing"
             await plc.wait_state("Stopped")
             await _reset_to_idle(plc)  # the cell is opened again: the simulators are back
@@ -167,6 +177,7 @@ def test_a_device_killed_during_execute_aborts_naming_it_and_clear_reset_recover
     assert killed == [1]
     assert "FT 300" in seen["reason"] and "stiffness_insert" in seen["reason"], seen["reason"]
     assert seen["allowed"] == ["Clear"]
+    assert len(seen["alarms"]) == 1 and "FT 300" in seen["alarms"][0], seen["alarms"]
     assert seen["job"]["done"] == 3 and seen["job"]["state"] == "ended"
     outcomes = [(r["part"], r["outcome"], r["failure_kind"]) for r in reversed(seen["recent"])]
     assert outcomes == [(1, "success", ""), (2, "failed", "device"), (3, "success", "")]
