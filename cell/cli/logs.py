@@ -132,18 +132,21 @@ def logs_ls(
     err.print(f"{len(rows)} run(s)")
 
 
+#: the retention's settings, shared by `cell logs prune` and `cell serve`
+MAX_AGE_OPTION = typer.Option(None, help="retention: remove successful cycles' logs older than "
+                              "this (days)")  # fmt: skip
+KEEP_FAILED_OPTION = typer.Option(None, help="retention: remove failed cycles' logs older than "
+                                  "this (days; at least --max-age-days)")  # fmt: skip
+MAX_LOG_MB_OPTION = typer.Option(None, help="retention: then remove the oldest (successful "
+                                 "first) until the logs fit in this (MB)")  # fmt: skip
+
+
 @logs_app.command("prune")
 def logs_prune(
     log_dir: Path = LOG_DIR_OPTION,
-    max_age_days: float | None = typer.Option(
-        None, help="remove successful cycles' logs older than this (days)"
-    ),
-    keep_failed_days: float | None = typer.Option(
-        None, help="remove failed cycles' logs older than this (days; at least --max-age-days)"
-    ),
-    max_total_mb: float | None = typer.Option(
-        None, help="then remove the oldest (successful first) until the logs fit in this (MB)"
-    ),
+    max_age_days: float | None = MAX_AGE_OPTION,
+    keep_failed_days: float | None = KEEP_FAILED_OPTION,
+    max_log_mb: float | None = MAX_LOG_MB_OPTION,
     dry_run: bool = typer.Option(False, "--dry-run", help="say what would go, remove nothing"),
     json_out: bool = typer.Option(False, "--json", help="print the report as JSON"),
 ) -> None:
@@ -153,7 +156,7 @@ def logs_prune(
     from cell.logs.retention import RetentionPolicy, prune
 
     _require_log_dir(log_dir)
-    report = prune(log_dir, RetentionPolicy(max_age_days, keep_failed_days, max_total_mb),
+    report = prune(log_dir, RetentionPolicy(max_age_days, keep_failed_days, max_log_mb),
                    dry_run=dry_run)  # fmt: skip
     if json_out:
         sys.stdout.write(json.dumps(report.as_dict(), indent=2) + "\n")

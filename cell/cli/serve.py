@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from cell.cli.app import CELL_HELP, _fail, app, err, out
+from cell.cli.logs import KEEP_FAILED_OPTION, MAX_AGE_OPTION, MAX_LOG_MB_OPTION
 
 
 @app.command()
@@ -33,15 +34,9 @@ def serve(
     min_free_mb: float = typer.Option(
         500.0, min=0, help="hold before a part when the log folder's disk has less free (MB)"
     ),
-    max_age_days: float | None = typer.Option(
-        None, help="retention: remove successful cycles' logs older than this (days)"
-    ),
-    keep_failed_days: float | None = typer.Option(
-        None, help="retention: remove failed cycles' logs older than this (days)"
-    ),
-    max_log_mb: float | None = typer.Option(
-        None, help="retention: keep the log folder within this size (MB), oldest out first"
-    ),
+    max_age_days: float | None = MAX_AGE_OPTION,
+    keep_failed_days: float | None = KEEP_FAILED_OPTION,
+    max_log_mb: float | None = MAX_LOG_MB_OPTION,
     verbose: bool = typer.Option(False, "--verbose", "-v", help="log every command and abort"),
 ) -> None:
     """Run the cell all shift as a PackML machine served over OPC UA.
