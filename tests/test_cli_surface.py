@@ -58,6 +58,15 @@ BAD = {
     "logs verify": (["--log-dir", "/nonexistent-dir"], 2),
     "logs layout": (["--out", "/nonexistent-dir/layout.json"], 2),
     "logs repair": (["missing.mcap.part"], 2),
+    "logs prune": (["--log-dir", "/nonexistent-dir", "--max-age-days", "1"], 2),
+    "serve": (["--cell", "no_such_cell"], 2),
+    "report shift": (["--state-dir", "/nonexistent-dir"], 2),
+    "users add": (
+        ["/nonexistent-dir/users.yaml", "alice", "--role", "admin", "--password-stdin"],
+        2,
+    ),
+    "users list": (["/nonexistent-dir/users.yaml"], 2),
+    "bench serve": (["--parts", "1"], 2),
 }
 
 #: a value with its unit inside a string ("8936 ms"), which JSON output must not have
@@ -144,6 +153,8 @@ def logged(tmp_path_factory):
 
 
 def _json_args(name: str, folder: Path) -> list[str] | None:
+    if name == "report shift":
+        return ["--state-dir", str(_production_state(folder))]
     logs = folder / "logs"
     log = next(logs.glob("*.mcap"))
     return {
@@ -162,7 +173,27 @@ def _json_args(name: str, folder: Path) -> list[str] | None:
         "logs ls": ["--log-dir", str(logs)],
         "logs stats": ["--log-dir", str(logs)],
         "logs verify": ["--log-dir", str(logs)],
+        "logs prune": ["--log-dir", str(logs), "--max-age-days", "3650", "--dry-run"],
+        "bench serve": ["--parts", "2", "--rounds", "1"],
     }[name]  # fmt: skip
+
+
+def _production_state(folder: Path) -> Path:
+    """A production database with one finished part (what `cell serve` would have kept)."""
+    from cell.production.store import ProductionStore
+
+    state = folder / "state"
+    if state.exists():
+        return state
+    store = ProductionStore(state / "production.sqlite")
+    store.record_state("Execute", "Production")
+    job = store.add_job("usb_c", 1)
+    store.begin_part(job, "r1", "Production")
+    cause = "estimate: confidence 0.4 below 0.6"
+    store.finish_part("r1", {"outcome": "failed", "cause": cause, "failure_kind": "estimation",
+                             "cycle_s": 1.5, "log": "r1.mcap"})  # fmt: skip
+    store.close()
+    return state
 
 
 @pytest.mark.parametrize("name", WITH_JSON)

@@ -92,7 +92,7 @@ def test_the_shift_report_computes_oee_from_states_and_parts(tmp_path):
     until = (t0 + timedelta(seconds=120)).isoformat()
     report = shift_report(store, since=t0.isoformat(), until=until, ideal_cycle_s=9.0)
     assert report["parts"] == 9 and report["good"] == 8
-    assert report["failed_by_cause"] == {"estimate: confidence # below #": 1}
+    assert report["failed_by_cause"] == [{"cause": "estimate: confidence # below #", "parts": 1}]
     assert report["time_in_state_s"]["Execute"] == pytest.approx(90.0)
     assert report["availability"] == pytest.approx(90 / 120)
     assert report["performance"] == pytest.approx(9 * 9.0 / 90)

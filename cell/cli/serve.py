@@ -142,8 +142,8 @@ def report_shift(
               show_header=False)  # fmt: skip
     t.add_row("parts", str(report["parts"]))
     t.add_row("good / failed", f"{report['good']} / {report['failed']}")
-    for cause, n in report["failed_by_cause"].items():
-        t.add_row("failed", f"{n} × {cause}")
+    for group in report["failed_by_cause"]:
+        t.add_row("failed", f"{group['parts']} × {group['cause']}")
     med = report["median_cycle_s"]
     t.add_row("median cycle time", "n/a" if med is None else f"{med:.2f} s")
     ideal = report["ideal_cycle_s"]

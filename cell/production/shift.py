@@ -75,7 +75,9 @@ def shift_report(store: ProductionStore, since: str | None = None, until: str | 
         "parts": len(parts),
         "good": good,
         "failed": len(parts) - good,
-        "failed_by_cause": dict(sorted(failed.items(), key=lambda kv: -kv[1])),
+        "failed_by_cause": [
+            {"cause": c, "parts": n} for c, n in sorted(failed.items(), key=lambda kv: -kv[1])
+        ],  # fmt: skip
         "time_in_state_s": dict(sorted(spent.items(), key=lambda kv: -kv[1])),
         "median_cycle_s": statistics.median(cycles) if cycles else None,
         "ideal_cycle_s": ideal_cycle_s,

@@ -206,11 +206,14 @@ class ProductionStore:
     def begin_part(self, job: Job, run_id: str, mode: str) -> int:
         """Record that the job's next part starts with the log ``run_id``; its part number."""
         part = job.done + 1
-        self._write(
-            "INSERT INTO parts (job_id, part, run_id, mode, status, begun) "
-            "VALUES (?, ?, ?, ?, 'running', ?)",
-            (job.id, part, run_id, mode, _now()),
-        )
+        try:
+            self._write(
+                "INSERT INTO parts (job_id, part, run_id, mode, status, begun) "
+                "VALUES (?, ?, ?, ?, 'running', ?)",
+                (job.id, part, run_id, mode, _now()),
+            )
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(f"job {job.id} part {part}: run id {run_id} is taken") from exc
         return part
 
     def finish_part(self, run_id: str, result: dict[str, Any]) -> None:
