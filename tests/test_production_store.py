@@ -104,3 +104,14 @@ def test_the_shift_report_computes_oee_from_states_and_parts(tmp_path):
         "fastest 5 %"
         in shift_report(store, since=t0.isoformat(), until=until)["ideal_cycle_source"]
     )
+
+
+def test_a_part_whose_cycle_raised_is_interrupted_and_redone(tmp_path):
+    store = ProductionStore(tmp_path / "p.sqlite")
+    job = store.add_job("usb_c", 2)
+    assert store.begin_part(job, "r1", "Production") == 1
+    store.interrupt_part("r1")
+    assert store.job(job.id).done == 0 and store.results() == []
+    assert store.begin_part(store.job(job.id), "r2", "Production") == 1  # the same part again
+    with pytest.raises(StoreError, match="run id r2 is taken"):
+        store.begin_part(store.job(job.id), "r2", "Production")

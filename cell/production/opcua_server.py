@@ -65,6 +65,7 @@ class CellServer:
         self._dirty: asyncio.Event | None = None
         self._aborts_seen = service.aborts
         self._updater: asyncio.Task | None = None
+        self._listener = None
 
     async def start(self) -> None:
         """Build the address space and start listening."""
@@ -85,12 +86,15 @@ class CellServer:
         self.events.event.Severity = 800
         loop = asyncio.get_running_loop()
         self._dirty = asyncio.Event()
-        self.service.listeners.append(lambda: loop.call_soon_threadsafe(self._dirty.set))
+        self._listener = lambda: loop.call_soon_threadsafe(self._dirty.set)
+        self.service.listeners.append(self._listener)
         await self._publish()
         await self.server.start()
         self._updater = asyncio.create_task(self._update_forever())
 
     async def stop(self) -> None:
+        if self._listener in self.service.listeners:
+            self.service.listeners.remove(self._listener)
         if self._updater is not None:
             self._updater.cancel()
         await self.server.stop()

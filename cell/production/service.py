@@ -296,7 +296,11 @@ class ProductionService:
         cycle = self._cycle_index = job.done  # the seed index: a job replays `cell run`
         run_id = runner.new_run_id(cycle)
         self.store.begin_part(job, run_id, self.machine.mode.name.title())
-        result = runner.run_cycle(cycle, run_id)
+        try:
+            result = runner.run_cycle(cycle, run_id)
+        except BaseException:
+            self.store.interrupt_part(run_id)  # no finished log: the part is redone
+            raise
         self.store.finish_part(run_id, result.as_json())
         self.job = self.store.job(job.id)
         self.cycle_state = ""

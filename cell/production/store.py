@@ -234,6 +234,11 @@ class ProductionStore:
             ),
         )
 
+    def interrupt_part(self, run_id: str) -> None:
+        """A part whose cycle did not finish (its cycle raised): the job redoes it."""
+        self._write("UPDATE parts SET status = 'interrupted', finished = ? WHERE run_id = ? "
+                    "AND status = 'running'", (_now(), run_id))  # fmt: skip
+
     def reconcile(self, indexed: dict[str, dict[str, Any]]) -> tuple[int, int]:
         """Settle parts a crash left running: finished from their index entry (``indexed``:
         run id → index line) or marked interrupted; (finished, interrupted) counts."""
@@ -241,10 +246,7 @@ class ProductionStore:
         for row in self._rows("SELECT run_id FROM parts WHERE status = 'running'"):
             entry = indexed.get(row["run_id"])
             if entry is None:
-                self._write(
-                    "UPDATE parts SET status = 'interrupted', finished = ? WHERE run_id = ?",
-                    (_now(), row["run_id"]),
-                )
+                self.interrupt_part(row["run_id"])
                 interrupted += 1
                 continue
             self.finish_part(
