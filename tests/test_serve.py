@@ -262,3 +262,33 @@ def test_the_cell_holds_before_the_log_disk_fills_and_goes_on_once_there_is_room
     assert held["job"]["done"] == 2 and "low disk: 120 MB free" in held["stop_reason"]
     assert service.store.job(job.id).done == 4
     assert len(logindex.read(tmp_path / "logs")) == 4
+
+
+def test_on_the_real_cell_a_device_that_is_not_there_aborts_the_start_naming_it(tmp_path):
+    import yaml
+
+    from cell.production.packml import Command, State
+    from cell.production.service import ProductionService
+    from cell.production.store import ProductionStore
+    from tests.conftest import ROOT, wait_until
+
+    data = yaml.safe_load((ROOT / "recipes" / "cells" / "melfa_rv4frl.yaml").read_text())
+    data["robot"]["params"]["host"] = "127.0.0.1"  # loopback only: nothing leaves the machine
+    data["sensor"]["params"]["source"] = str(tmp_path / "no-camera-here")
+    data["robot"]["params"]["gripper"]["port"] = "/dev/ttyUSB0"
+    data["robot"]["params"]["ft_sensor"]["port"] = "/dev/ttyUSB1"
+    cell = tmp_path / "my_cell.yaml"
+    cell.write_text(yaml.safe_dump(data))
+    store = ProductionStore(tmp_path / "state" / "production.sqlite")
+    service = ProductionService(cell, store, tmp_path / "logs").start()
+    try:
+        job = service.store_job("usb_c", 2)
+        service.command(Command.RESET)
+        wait_until(lambda: service.machine.current is State.IDLE, "Idle", 60)
+        service.start_job(job.id)
+        wait_until(lambda: service.machine.current is State.ABORTED, "Aborted", 120)
+    finally:
+        service.close()
+    assert service.stop_reason.startswith("Starting: GelSight source")
+    assert "no-camera-here" in service.stop_reason
+    assert store.job(job.id).done == 0
