@@ -79,6 +79,9 @@ async def _plc_session(endpoint: str) -> dict:
         await _reset_to_idle(plc)
         await plc.start_job(second)
         await plc.wait_state("Complete")
+        seen["job_results"] = json.loads(
+            await plc.call("JobResults", ua.Variant(job, ua.VariantType.Int32))
+        )
         seen["second"] = {"job": await plc.json("Jobs/Current"),
                           "loaded": await plc.read("Recipes/Loaded"),
                           "last": await plc.json("Results/Last")}  # fmt: skip
@@ -100,6 +103,8 @@ def test_a_plc_runs_two_jobs_with_a_hold_midway_on_the_simulated_cell(tmp_path):
     assert first["processed"] == 20 and first["good"] >= 19 and first["loaded"] == "usb_c"
     assert len(first["recent"]) == 20 and {r["job_id"] for r in first["recent"]} == {1}
     assert all(r["error"]["trans_mm"] < 0.5 for r in first["recent"] if r["error"])
+    by_job = seen["job_results"]
+    assert by_job["job"]["id"] == 1 and [p["part"] for p in by_job["parts"]] == list(range(1, 21))
     second = seen["second"]
     assert second["job"]["recipe"] == "lightning" and second["job"]["done"] == 3
     assert second["loaded"] == "lightning" and second["last"]["job_id"] == 2

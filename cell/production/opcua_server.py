@@ -13,7 +13,8 @@ Address space, in the namespace ``urn:touch2insert:cell`` under ``Objects/Cell``
 - Methods on ``Cell``: ``Reset``, ``Start``, ``Stop``, ``Hold``, ``Unhold``, ``Suspend``,
   ``Unsuspend``, ``Abort``, ``Clear`` (no input; output the state entered), ``SetUnitMode``
   (name), ``StoreJob`` (recipe, quantity → job id), ``StartJob`` (job id: Reset if needed
-  is the caller's; Start when Idle), ``AbortJob`` (job id).
+  is the caller's; Start when Idle), ``AbortJob`` (job id), ``JobResults`` (job id → JSON of
+  the job and its parts in order).
 - An event (BaseEventType, severity 800, source ``Cell``) for every abort, its message the
   stop reason.
 
@@ -137,6 +138,8 @@ class CellServer:
         await cell.add_method(idx, "StartJob", self._start_job, [ua.VariantType.Int32],
                               [ua.VariantType.String])  # fmt: skip
         await cell.add_method(idx, "AbortJob", self._abort_job, [ua.VariantType.Int32], [])
+        await cell.add_method(idx, "JobResults", self._job_results, [ua.VariantType.Int32],
+                              [ua.VariantType.String])  # fmt: skip
 
     # ------------------------------------------------------------------ methods
 
@@ -192,6 +195,15 @@ class CellServer:
         except CellError as exc:
             return self._refused(ua.StatusCodes.BadInvalidArgument, f"AbortJob: {exc}")
         return []
+
+    async def _job_results(self, parent, job_id: ua.Variant):
+        try:
+            job = self.service.store.job(int(job_id.Value))
+        except CellError as exc:
+            return self._refused(ua.StatusCodes.BadInvalidArgument, f"JobResults: {exc}")
+        parts = self.service.store.results(limit=job.quantity, job_id=job.id)
+        return [ua.Variant(_json({"job": job.as_dict(), "parts": parts[::-1]}),
+                           ua.VariantType.String)]  # fmt: skip
 
     # ------------------------------------------------------------------ publishing
 
