@@ -37,6 +37,11 @@ def serve(
     max_age_days: float | None = MAX_AGE_OPTION,
     keep_failed_days: float | None = KEEP_FAILED_OPTION,
     max_log_mb: float | None = MAX_LOG_MB_OPTION,
+    web: str | None = typer.Option(
+        None, help="serve the operator's page at HOST:PORT (e.g. 127.0.0.1:8080)"
+    ),
+    tls_cert: Path | None = typer.Option(None, help="the page's HTTPS certificate (PEM)"),
+    tls_key: Path | None = typer.Option(None, help="the page's HTTPS key (PEM)"),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="log every command and abort"),
 ) -> None:
     """Run the cell all shift as a PackML machine served over OPC UA.
@@ -53,12 +58,15 @@ def serve(
 
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")  # fmt: skip
-    for noisy in ("asyncua", "transitions"):
-        logging.getLogger(noisy).setLevel(logging.WARNING)
+    for noisy in ("asyncua", "transitions"):  # their notices are not the cell's
+        logging.getLogger(noisy).setLevel(logging.ERROR)
     security = None
-    if (users is None) != (cert_dir is None):
-        _fail("--users and --cert-dir go together: a secure endpoint needs both")
-    if users is not None:
+    if (tls_cert is None) != (tls_key is None):
+        _fail("--tls-cert and --tls-key go together")
+    tls = (tls_cert, tls_key) if tls_cert is not None else None
+    if cert_dir is not None and users is None:
+        _fail("--cert-dir needs --users: a secure endpoint refuses anonymous access")
+    if users is not None and cert_dir is not None:
         from cell.production.opcua_security import Security
 
         security = Security(users, cert_dir)
@@ -68,11 +76,12 @@ def serve(
 
         retention = RetentionPolicy(max_age_days, keep_failed_days, max_log_mb)
     options = ServeOptions(cell, endpoint, state_dir, log_dir, seed, estimator, security,
-                           min_free_mb, retention)  # fmt: skip
+                           min_free_mb, retention, web, tls, users)  # fmt: skip
 
     def ready(service) -> None:
+        page = f", the operator's page at http{'s' if tls else ''}://{web}/" if web else ""
         err.print(
-            f"serving cell {service.cell_name} at {endpoint} (state {state_dir}, logs "
+            f"serving cell {service.cell_name} at {endpoint}{page} (state {state_dir}, logs "
             f"{log_dir}); {service.machine.current.value}. Ctrl-C to stop.",
             highlight=False,
         )

@@ -94,6 +94,8 @@ class ProductionService:
         self._job_abort: str | None = None
         self._chosen: int | None = None  # the job StartJob named, run before the queue's
         self._cycle_index = 0  # the running cycle's index within its job (its seed index)
+        self._images: dict[str, Any] = {}  # the last part's tactile images (RGB arrays)
+        self._image_version = 0
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
@@ -302,6 +304,7 @@ class ProductionService:
             self.store.interrupt_part(run_id)  # no finished log: the part is redone
             raise
         self.store.finish_part(run_id, result.as_json())
+        self._keep_images(runner.last_record)
         self.job = self.store.job(job.id)
         self.cycle_state = ""
         self._changed()
@@ -309,6 +312,27 @@ class ProductionService:
             self._fault(result.cause)
         if self.retention is not None:
             prune(self.log_dir, self.retention)
+
+    def _keep_images(self, record) -> None:
+        frames = {k: getattr(record, k, None) for k in ("peg", "hole")}
+        images = {k: f.image for k, f in frames.items() if f is not None}
+        if images:
+            self._images = images
+            self._image_version += 1
+
+    def image_versions(self) -> dict[str, int]:
+        """Which tactile images there are, with a number that changes with each part."""
+        return {k: self._image_version for k in self._images}
+
+    def last_image_png(self, kind: str) -> bytes | None:
+        """The last part's ``peg`` or ``hole`` tactile image as PNG, or None."""
+        image = self._images.get(kind)
+        if image is None:
+            return None
+        import cv2
+
+        ok, png = cv2.imencode(".png", image[..., ::-1])
+        return png.tobytes() if ok else None
 
     def _disk_is_low(self) -> bool:
         """Hold before a part whose log might not fit: the log folder's disk has less free
