@@ -113,12 +113,22 @@ async def serve_until_stopped(
         await stop.wait()
     finally:
         if started and web is not None:
-            web[0].should_exit = True
-            await web[1]
+            await _stop_web(*web)
         await loop.run_in_executor(None, service.close)
         if started:
             await server.stop()
         store.close()
+
+
+async def _stop_web(web, task, grace_s: float = 2.0) -> None:
+    """Stop the page: open requests get ``grace_s``; the event streams never end by
+    themselves, so they are cut after it."""
+    web.should_exit = True
+    try:
+        await asyncio.wait_for(asyncio.shield(task), grace_s)
+    except TimeoutError:
+        web.force_exit = True
+        await task
 
 
 async def _start_web(options: ServeOptions, service: ProductionService):
