@@ -51,4 +51,8 @@ dev-benchmarks: $(STAMP)
 	$(BIN)/cell bench estimation --pose-set random --seed 77 --poses 48 $(DEV_METHODS)
 	$(BIN)/cell bench estimation --pose-set edge --seed 78 --poses 24 $(DEV_METHODS)
 
-.PHONY: install demo test diagram browser benchmarks dev-benchmarks
+# The operator's page in each main state, for the README (headless Chromium, a minute).
+screenshots: $(STAMP)
+	$(BIN)/python -m bench.page_screenshots docs/operator-page
+
+.PHONY: install demo test diagram browser benchmarks dev-benchmarks screenshots

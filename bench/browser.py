@@ -92,3 +92,50 @@ class Browser:
             self.proc.wait(timeout=30)
         except subprocess.TimeoutExpired:
             self.proc.kill()
+
+
+class OperatorPage:
+    """The operator's page of `cell serve --web`, driven as a person would through ``browser``."""
+
+    def __init__(self, browser: Browser, url: str):
+        self.b, self.url = browser, url
+
+    def open(self, attempts: int = 600) -> None:
+        """Open the page, retrying while the server starts (imports and warm-up)."""
+        for _ in range(attempts):
+            try:
+                self.b.open(self.url)
+                if self.b.js("document.getElementById('state') !== null"):
+                    break
+            except (RuntimeError, OSError):
+                time.sleep(0.2)
+        self.b.wait("document.body.dataset.state !== undefined", "the page shows the state", 120)
+
+    def sign_in(self, name: str, password: str) -> None:
+        self.b.js(f"""(() => {{ const f = document.getElementById('login');
+            f.name.value = {name!r}; f.password.value = {password!r};
+            document.getElementById('login-button').click(); }})()""")
+        self.b.wait(f"document.getElementById('whoami').textContent.startsWith({name!r})",
+                    f"{name} signed in")  # fmt: skip
+
+    def sign_out(self) -> None:
+        self.b.js("document.getElementById('logout').click()")
+        self.b.wait("document.getElementById('whoami').textContent === 'not signed in'", "out")
+
+    def click(self, command: str) -> None:
+        self.b.wait(f"!document.getElementById('cmd-{command}').disabled", f"{command} enabled",
+                    120)  # fmt: skip
+        self.b.js(f"document.getElementById('cmd-{command}').click()")
+
+    def wait_state(self, state: str, timeout_s: float = 300) -> None:
+        self.b.wait(f"document.body.dataset.state === {state!r}", f"state {state}", timeout_s)
+
+    def store_job(self, recipe: str, quantity: int) -> None:
+        self.b.js("document.body.dataset.lastStatus = ''")
+        self.b.js(f"""(() => {{ const f = document.getElementById('job');
+            f.recipe.value = {recipe!r}; f.quantity.value = {quantity};
+            document.getElementById('store-job').click(); }})()""")
+        self.b.wait("document.body.dataset.lastStatus === '200'", f"job {recipe} stored")
+
+    def produced_at_least(self, n: int) -> None:
+        self.b.wait(f"Number(document.body.dataset.produced) >= {n}", f"{n} parts")

@@ -10,7 +10,7 @@ import sys
 import pytest
 import yaml
 
-from bench.browser import Browser, chromium
+from bench.browser import Browser, OperatorPage, chromium
 from cell.production.users import add_user
 from tests.conftest import CONNECTORS
 from tests.plc import free_port
@@ -38,29 +38,6 @@ def _serve(tmp_path, web: int) -> subprocess.Popen:
     )  # fmt: skip
 
 
-def _sign_in(page: Browser, name: str, password: str) -> None:
-    page.js(f"""(() => {{ const f = document.getElementById('login');
-        f.name.value = {name!r}; f.password.value = {password!r};
-        document.getElementById('login-button').click(); }})()""")
-    page.wait(f"document.getElementById('whoami').textContent.startsWith({name!r})", "signed in")
-
-
-def _click(page: Browser, name: str) -> None:
-    page.wait(f"!document.getElementById('cmd-{name}').disabled", f"{name} enabled", 120)
-    page.js(f"document.getElementById('cmd-{name}').click()")
-
-
-def _state_is(page: Browser, state: str, timeout_s: float = 300) -> None:
-    page.wait(f"document.body.dataset.state === {state!r}", f"state {state}", timeout_s)
-
-
-def _store_job(page: Browser, recipe: str, quantity: int) -> None:
-    page.js(f"""(() => {{ const f = document.getElementById('job');
-        f.recipe.value = {recipe!r}; f.quantity.value = {quantity};
-        document.getElementById('store-job').click(); }})()""")
-    page.wait("document.body.dataset.lastStatus === '200'", f"job {recipe} stored")
-
-
 def test_viewer_and_operator_on_the_operator_page(tmp_path):
     port = free_port()
     proc = _serve(tmp_path, port)
@@ -68,43 +45,37 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
     try:
         page = Browser(tmp_path / "profile")
         url = f"http://127.0.0.1:{port}/"
-        for _ in range(600):  # the server imports and warms up
-            try:
-                page.open(url)
-                if page.js("document.getElementById('state') !== null"):
-                    break
-            except RuntimeError:
-                pass
-        page.wait("document.body.dataset.state === 'Stopped'", "the page shows the state", 120)
+        op = OperatorPage(page, url)
+        op.open()
+        op.wait_state("Stopped", 120)
         # a viewer: sees everything, every button disabled, the server refuses with 403
-        _sign_in(page, "bob", "pw-b")
+        op.sign_in("bob", "pw-b")
         assert page.js("[...document.querySelectorAll('#buttons button')].every(b => b.disabled)")
         status = page.js("fetch('/api/command/Reset', {method: 'POST'}).then(r => r.status)")
         assert status == 403
-        page.js("document.getElementById('logout').click()")
-        page.wait("document.getElementById('whoami').textContent === 'not signed in'", "out")
+        op.sign_out()
         # an operator: a job of 5 with a Hold midway
-        _sign_in(page, "alice", "pw-a")
+        op.sign_in("alice", "pw-a")
         assert page.js("document.getElementById('cmd-Reset').disabled") is False
         assert page.js("document.getElementById('cmd-Hold').disabled") is True  # not in Stopped
-        _store_job(page, "usb_c", 5)
-        _click(page, "Reset")
-        _state_is(page, "Idle")
-        _click(page, "Start")
-        page.wait("Number(document.body.dataset.produced) >= 2", "2 parts")
-        _click(page, "Hold")
-        _state_is(page, "Held")
-        _click(page, "Unhold")
-        _state_is(page, "Complete")
+        op.store_job("usb_c", 5)
+        op.click("Reset")
+        op.wait_state("Idle")
+        op.click("Start")
+        op.produced_at_least(2)
+        op.click("Hold")
+        op.wait_state("Held")
+        op.click("Unhold")
+        op.wait_state("Complete")
         assert page.js("document.getElementById('produced').textContent") == "5"
         page.wait("document.getElementById('img-hole').naturalWidth === 320", "the hole image")
         assert page.js("Number(document.body.dataset.images)") >= 2  # updated with the parts
         # a failed part: its audit opens from the table
-        _store_job(page, "usb_c_weak", 1)
-        _click(page, "Reset")
-        _state_is(page, "Idle")
-        _click(page, "Start")
-        _state_is(page, "Complete")
+        op.store_job("usb_c_weak", 1)
+        op.click("Reset")
+        op.wait_state("Idle")
+        op.click("Start")
+        op.wait_state("Complete")
         first = page.js("document.querySelector('#results tr td:nth-child(2)').textContent")
         assert first == "failed"
         audit = page.js("document.querySelector('#results tr a.audit').href")
