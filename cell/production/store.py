@@ -266,6 +266,11 @@ class ProductionStore:
         )
         return [_part_dict(r) for r in rows]
 
+    def part(self, run_id: str) -> dict[str, Any] | None:
+        """The finished part whose log has ``run_id``, or None."""
+        rows = self._rows("SELECT * FROM parts WHERE run_id = ? AND status = 'done'", (run_id,))
+        return _part_dict(rows[0]) if rows else None
+
     def counters(self, since: str | None = None, mode: str = "Production") -> dict[str, Any]:
         """PackML admin tags from the finished parts of ``mode`` (since ``since``, an ISO
         time): produced, good, failed, failed by failure kind and by cause category."""

@@ -93,88 +93,112 @@ def parts_per_minute(rows: list[dict[str, Any]]) -> float | None:
 def create_app(service: ProductionService, users: Users | None, audit_dir: Path,
                session_hours: float = 8.0) -> Starlette:  # fmt: skip
     """The page's application over ``service``."""
-    sessions = Sessions(session_hours * 3600)
-    subscribers: set[asyncio.Queue] = set()
-    loop_holder: dict[str, asyncio.AbstractEventLoop] = {}
+    return _Page(service, users, audit_dir, Sessions(session_hours * 3600)).app()
 
-    def changed() -> None:  # on the thread that changed the service
-        loop = loop_holder.get("loop")
-        if loop is not None:
-            for q in list(subscribers):
-                loop.call_soon_threadsafe(q.put_nowait, "state")
 
-    service.listeners.append(changed)
+class _Page:
+    """The route handlers and what they share: the service, users, sessions, event streams."""
 
-    def who(request: Request) -> User | None:
-        return sessions.user(request.cookies.get(COOKIE))
+    def __init__(self, service: ProductionService, users: Users | None, audit_dir: Path,
+                 sessions: Sessions):  # fmt: skip
+        self.service, self.users, self.audit_dir, self.sessions = (
+            service,
+            users,
+            audit_dir,
+            sessions,
+        )
+        self.subscribers: set[asyncio.Queue] = set()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        service.listeners.append(self._changed)
 
-    def state_doc(request: Request | None) -> dict[str, Any]:
+    def app(self) -> Starlette:
+        return Starlette(routes=[
+            Route("/", self.page),
+            Route("/api/state", self.state),
+            Route("/api/events", self.events),
+            Route("/api/login", self.login, methods=["POST"]),
+            Route("/api/logout", self.logout, methods=["POST"]),
+            Route("/api/command/{name}", self.command, methods=["POST"]),
+            Route("/api/jobs", self.store_job, methods=["POST"]),
+            Route("/api/image/{kind}", self.image),
+            Route("/audit/{run_id}", self.audit),
+        ])  # fmt: skip
+
+    def _changed(self) -> None:  # on the thread that changed the service
+        if self.loop is not None:
+            for q in list(self.subscribers):
+                self.loop.call_soon_threadsafe(q.put_nowait, "state")
+
+    def who(self, request: Request) -> User | None:
+        return self.sessions.user(request.cookies.get(COOKIE))
+
+    def state_doc(self, request: Request | None) -> dict[str, Any]:
         """The page's document; with ``request``, who is signed in on it (the event stream
         has none: its cookie is the one it was opened with, before any sign-in)."""
-        results = _results(service)
-        snap = service.snapshot()
+        results = _results(self.service)
+        snap = self.service.snapshot()
         snap.update(
             results=results,
             parts_per_minute=parts_per_minute(results),
-            images=service.image_versions(),
-            recipes=service.recipes(),
+            images=self.service.image_versions(),
+            recipes=self.service.recipes(),
             server_time=time.time(),
         )
         if request is not None:
-            user = who(request)
+            user = self.who(request)
             snap["user"] = None if user is None else {"name": user.name, "role": user.role}
-            snap["sign_in"] = users is not None
+            snap["sign_in"] = self.users is not None
         return snap
 
-    async def page(request: Request) -> Response:
+    async def page(self, request: Request) -> Response:
         return HTMLResponse(PAGE.read_text())
 
-    async def state(request: Request) -> Response:
-        return JSONResponse(state_doc(request))
+    async def state(self, request: Request) -> Response:
+        return JSONResponse(self.state_doc(request))
 
-    async def events(request: Request) -> Response:
-        loop_holder["loop"] = asyncio.get_running_loop()
+    async def events(self, request: Request) -> Response:
+        self.loop = asyncio.get_running_loop()
         queue: asyncio.Queue = asyncio.Queue()
-        subscribers.add(queue)
+        self.subscribers.add(queue)
 
         async def stream():
             try:
-                yield f"event: state\ndata: {json.dumps(state_doc(None), default=str)}\n\n"
+                yield f"event: state\ndata: {json.dumps(self.state_doc(None), default=str)}\n\n"
                 while True:
                     try:
                         await asyncio.wait_for(queue.get(), timeout=1.0)
                         while not queue.empty():
                             queue.get_nowait()
-                        doc = json.dumps(state_doc(None), default=str)
+                        doc = json.dumps(self.state_doc(None), default=str)
                         yield f"event: state\ndata: {doc}\n\n"
                     except TimeoutError:
                         yield f"event: beat\ndata: {time.time()}\n\n"
             finally:
-                subscribers.discard(queue)
+                self.subscribers.discard(queue)
 
         return StreamingResponse(stream(), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-store"})  # fmt: skip
 
-    async def login(request: Request) -> Response:
+    async def login(self, request: Request) -> Response:
         form = await request.form()
-        user = (
-            users.authenticate(str(form.get("name")), str(form.get("password"))) if users else None
-        )
+        name, password = str(form.get("name")), str(form.get("password"))
+        user = self.users.authenticate(name, password) if self.users else None
         if user is None:
             return JSONResponse({"error": "wrong name or password"}, status_code=401)
         response = JSONResponse({"name": user.name, "role": user.role})
-        response.set_cookie(COOKIE, sessions.open(user), httponly=True, samesite="strict",
+        response.set_cookie(COOKIE, self.sessions.open(user), httponly=True, samesite="strict",
                             secure=request.url.scheme == "https")  # fmt: skip
         return response
 
-    async def logout(request: Request) -> Response:
-        sessions.close(request.cookies.get(COOKIE))
+    async def logout(self, request: Request) -> Response:
+        self.sessions.close(request.cookies.get(COOKIE))
         response = JSONResponse({})
         response.delete_cookie(COOKIE)
         return response
 
-    def operator(request: Request) -> User | Response:
-        user = who(request)
+    def operator(self, request: Request) -> User | Response:
+        """The signed-in operator, or the refusal to send (401 nobody, 403 a viewer)."""
+        user = self.who(request)
         if user is None:
             return JSONResponse({"error": "sign in first"}, status_code=401)
         if not user.may_command:
@@ -182,64 +206,50 @@ def create_app(service: ProductionService, users: Users | None, audit_dir: Path,
                                 status_code=403)  # fmt: skip
         return user
 
-    async def command(request: Request) -> Response:
-        user = operator(request)
+    async def command(self, request: Request) -> Response:
+        user = self.operator(request)
         if isinstance(user, Response):
             return user
         name = request.path_params["name"].upper()
         if name not in Command.__members__:
             return JSONResponse({"error": f"no command {name.title()}"}, status_code=404)
         try:
-            state = service.command(Command[name], f"{user.name} (web, {user.role})")
+            state = self.service.command(Command[name], f"{user.name} (web, {user.role})")
         except CommandRefused as exc:
-            service.last_command = f"refused: {exc}"
+            self.service.last_command = f"refused: {exc}"
             return JSONResponse({"error": str(exc)}, status_code=409)
         return JSONResponse({"state": state.value})
 
-    async def store_job(request: Request) -> Response:
-        user = operator(request)
+    async def store_job(self, request: Request) -> Response:
+        user = self.operator(request)
         if isinstance(user, Response):
             return user
         form = await request.form()
         try:
-            job = service.store_job(str(form.get("recipe")), int(str(form.get("quantity"))))
+            job = self.service.store_job(str(form.get("recipe")), int(str(form.get("quantity"))))
         except (CellError, ValueError) as exc:
             return JSONResponse({"error": f"job refused: {exc}"}, status_code=400)
         return JSONResponse(job.as_dict())
 
-    async def image(request: Request) -> Response:
-        png = service.last_image_png(request.path_params["kind"])
+    async def image(self, request: Request) -> Response:
+        png = self.service.last_image_png(request.path_params["kind"])
         if png is None:
             return Response(status_code=404)
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
-    async def audit(request: Request) -> Response:
+    async def audit(self, request: Request) -> Response:
         run_id = request.path_params["run_id"]
-        known = {r["run_id"]: r for r in service.store.results(10_000)}
-        row = known.get(run_id)
+        row = self.service.store.part(run_id)
         if row is None or not row["log"]:
             return JSONResponse({"error": f"no finished part with run id {run_id}"}, 404)
-        folder = audit_dir / run_id
+        folder = self.audit_dir / run_id
         page_path = folder / "report.html"
         if not page_path.exists():
             from cell.logs.report import write_report
 
-            log = service.log_dir / row["log"]
+            log = self.service.log_dir / row["log"]
             await asyncio.get_running_loop().run_in_executor(None, write_report, log, folder)
         return FileResponse(page_path)
-
-    routes = [
-        Route("/", page),
-        Route("/api/state", state),
-        Route("/api/events", events),
-        Route("/api/login", login, methods=["POST"]),
-        Route("/api/logout", logout, methods=["POST"]),
-        Route("/api/command/{name}", command, methods=["POST"]),
-        Route("/api/jobs", store_job, methods=["POST"]),
-        Route("/api/image/{kind}", image),
-        Route("/audit/{run_id}", audit),
-    ]
-    return Starlette(routes=routes)
 
 
 def embedded_server(app: Starlette, host: str, port: int, tls: tuple[Path, Path] | None = None):
