@@ -137,5 +137,13 @@ class OperatorPage:
             document.getElementById('store-job').click(); }})()""")
         self.b.wait("document.body.dataset.lastStatus === '200'", f"job {recipe} stored")
 
+    def start_job(self, recipe: str, quantity: int) -> None:
+        """Store a job, Reset to Idle and Start it, as an operator does from Stopped or
+        Complete."""
+        self.store_job(recipe, quantity)
+        self.click("Reset")
+        self.wait_state("Idle")
+        self.click("Start")
+
     def produced_at_least(self, n: int) -> None:
         self.b.wait(f"Number(document.body.dataset.produced) >= {n}", f"{n} parts")

@@ -58,10 +58,7 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
         op.sign_in("alice", "pw-a")
         assert page.js("document.getElementById('cmd-Reset').disabled") is False
         assert page.js("document.getElementById('cmd-Hold').disabled") is True  # not in Stopped
-        op.store_job("usb_c", 5)
-        op.click("Reset")
-        op.wait_state("Idle")
-        op.click("Start")
+        op.start_job("usb_c", 5)
         op.produced_at_least(2)
         op.click("Hold")
         op.wait_state("Held")
@@ -71,10 +68,7 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
         page.wait("document.getElementById('img-hole').naturalWidth === 320", "the hole image")
         assert page.js("Number(document.body.dataset.images)") >= 2  # updated with the parts
         # a failed part: its audit opens from the table
-        op.store_job("usb_c_weak", 1)
-        op.click("Reset")
-        op.wait_state("Idle")
-        op.click("Start")
+        op.start_job("usb_c_weak", 1)
         op.wait_state("Complete")
         first = page.js("document.querySelector('#results tr td:nth-child(2)').textContent")
         assert first == "failed"

@@ -235,6 +235,18 @@ def test_a_sigkill_mid_job_loses_no_result_and_the_job_finishes_after_a_restart(
     assert len({e["run_id"] for e in entries}) == 8
 
 
+def _start_in_process(service, recipe: str, quantity: int):
+    """Store a job on a service in this process, Reset it to Idle and start the job."""
+    from cell.production.packml import Command, State
+    from tests.conftest import wait_until
+
+    job = service.store_job(recipe, quantity)
+    service.command(Command.RESET)
+    wait_until(lambda: service.machine.current is State.IDLE, "Idle", 120)
+    service.start_job(job.id)
+    return job
+
+
 def test_the_cell_holds_before_the_log_disk_fills_and_goes_on_once_there_is_room(tmp_path):
     from cell.production.packml import Command, State
     from cell.production.service import ProductionService
@@ -253,10 +265,7 @@ def test_the_cell_holds_before_the_log_disk_fills_and_goes_on_once_there_is_room
     service.cycle_observers.append(fill_the_disk_after_part_2)
     service.start()
     try:
-        job = service.store_job("usb_c", 4)
-        service.command(Command.RESET)
-        wait_until(lambda: service.machine.current is State.IDLE, "Idle", 120)
-        service.start_job(job.id)
+        job = _start_in_process(service, "usb_c", 4)
         wait_until(lambda: service.machine.current is State.HELD, "held on low disk", 300)
         held = service.snapshot()
         free["bytes"] = 10**10  # space freed
@@ -272,7 +281,7 @@ def test_the_cell_holds_before_the_log_disk_fills_and_goes_on_once_there_is_room
 def test_on_the_real_cell_a_device_that_is_not_there_aborts_the_start_naming_it(tmp_path):
     import yaml
 
-    from cell.production.packml import Command, State
+    from cell.production.packml import State
     from cell.production.service import ProductionService
     from cell.production.store import ProductionStore
     from tests.conftest import ROOT, wait_until
@@ -287,10 +296,7 @@ def test_on_the_real_cell_a_device_that_is_not_there_aborts_the_start_naming_it(
     store = ProductionStore(tmp_path / "state" / "production.sqlite")
     service = ProductionService(cell, store, tmp_path / "logs").start()
     try:
-        job = service.store_job("usb_c", 2)
-        service.command(Command.RESET)
-        wait_until(lambda: service.machine.current is State.IDLE, "Idle", 60)
-        service.start_job(job.id)
+        job = _start_in_process(service, "usb_c", 2)
         wait_until(lambda: service.machine.current is State.ABORTED, "Aborted", 120)
     finally:
         service.close()
