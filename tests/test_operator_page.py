@@ -65,6 +65,7 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
         op.click("Unhold")
         op.wait_state("Complete")
         assert page.js("document.getElementById('produced').textContent") == "5"
+        assert page.js("document.getElementById('oee').textContent").endswith("· Q 100 %)")
         page.wait("document.getElementById('img-hole').naturalWidth === 320", "the hole image")
         assert page.js("Number(document.body.dataset.images)") >= 2  # updated with the parts
         # a failed part: its audit opens from the table

@@ -45,6 +45,8 @@ from cell.production.users import User, Users
 
 PAGE = Path(__file__).with_name("web_page.html")
 COOKIE = "t2i_session"
+#: the span the page's OEE covers (h)
+SHIFT_HOURS = 8.0
 
 
 class Sessions:
@@ -135,11 +137,18 @@ class _Page:
     def state_doc(self, request: Request | None) -> dict[str, Any]:
         """The page's document; with ``request``, who is signed in on it (the event stream
         has none: its cookie is the one it was opened with, before any sign-in)."""
+        from datetime import UTC, datetime, timedelta
+
+        from cell.production.shift import shift_report
+
         results = _results(self.service)
         snap = self.service.snapshot()
+        since = (datetime.now(UTC) - timedelta(hours=SHIFT_HOURS)).isoformat()
+        shift = shift_report(self.service.store, since)
         snap.update(
             results=results,
             parts_per_minute=parts_per_minute(results),
+            shift={k: shift[k] for k in ("availability", "performance", "quality", "oee")},
             images=self.service.image_versions(),
             recipes=self.service.recipes(),
             server_time=time.time(),
