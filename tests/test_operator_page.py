@@ -68,6 +68,7 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
         assert page.js("document.getElementById('oee').textContent").endswith("· Q 100 %)")
         page.wait("document.getElementById('img-hole').naturalWidth === 320", "the hole image")
         assert page.js("Number(document.body.dataset.images)") >= 2  # updated with the parts
+        assert page.js("Number(document.getElementById('wrench').dataset.samples)") > 10
         # a failed part: its audit opens from the table
         op.start_job("usb_c_weak", 1)
         op.wait_state("Complete")

@@ -96,6 +96,9 @@ class ProductionService:
         self._cycle_index = 0  # the running cycle's index within its job (its seed index)
         self._images: dict[str, Any] = {}  # the last part's tactile images (RGB arrays)
         self._image_version = 0
+        #: the last insertion's axial force against depth (≤ 200 samples; N, mm) and the
+        #: recipe's mating force and force limit, for the page's plot; None before one
+        self.last_wrench: dict[str, Any] | None = None
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
@@ -304,7 +307,7 @@ class ProductionService:
             self.store.interrupt_part(run_id)  # no finished log: the part is redone
             raise
         self.store.finish_part(run_id, result.as_json())
-        self._keep_images(runner.last_record)
+        self._keep_last_part(runner.last_record)
         self.job = self.store.job(job.id)
         self.cycle_state = ""
         self._changed()
@@ -313,7 +316,17 @@ class ProductionService:
         if self.retention is not None:
             prune(self.log_dir, self.retention)
 
-    def _keep_images(self, record) -> None:
+    def _keep_last_part(self, record) -> None:
+        insertion = getattr(record, "insertion", None)
+        if insertion is not None:
+            samples = [(w.depth_mm, abs(w.fz)) for w in insertion.trace if w.depth_mm is not None]
+            step = max(1, len(samples) // 200)
+            self.last_wrench = {
+                "depth_mm": [round(d, 4) for d, _ in samples[::step]],
+                "fz_n": [round(f, 3) for _, f in samples[::step]],
+                "insertion_force_n": self.runner.recipe.process.insertion_force_n,
+                "force_limit_n": self.runner.recipe.process.force_limit_n,
+            }
         frames = {k: getattr(record, k, None) for k in ("peg", "hole")}
         images = {k: f.image for k, f in frames.items() if f is not None}
         if images:

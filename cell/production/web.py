@@ -150,6 +150,7 @@ class _Page:
             parts_per_minute=parts_per_minute(results),
             shift={k: shift[k] for k in ("availability", "performance", "quality", "oee")},
             images=self.service.image_versions(),
+            wrench=self.service.last_wrench,
             recipes=self.service.recipes(),
             server_time=time.time(),
         )
