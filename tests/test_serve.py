@@ -16,9 +16,9 @@ from cell.logs import index as logindex
 from tests.plc import Plc, free_port
 
 
-def _serve(tmp_path, port: int, *extra: str) -> subprocess.Popen:
+def _serve(tmp_path, port: int, *extra: str, cell: str = "sim") -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "cell.cli", "serve", "--cell", "sim", "--endpoint",
+        [sys.executable, "-m", "cell.cli", "serve", "--cell", cell, "--endpoint",
          f"opc.tcp://127.0.0.1:{port}", "--state-dir", str(tmp_path / "state"), "--log-dir",
          str(tmp_path / "logs"), "--seed", "7", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -88,9 +88,13 @@ async def _plc_session(endpoint: str) -> dict:
     return seen
 
 
-def test_a_plc_runs_two_jobs_with_a_hold_midway_on_the_simulated_cell(tmp_path):
+@pytest.mark.parametrize("cell_kind", ["sim", "loopback"])
+def test_a_plc_runs_two_jobs_with_a_hold_midway(tmp_path, cell_kind):
+    from tests.test_loopback_cell import loopback_cell
+
+    cell = "sim" if cell_kind == "sim" else str(loopback_cell(tmp_path))
     port = free_port()
-    proc = _serve(tmp_path, port)
+    proc = _serve(tmp_path, port, cell=cell)
     try:
         seen = asyncio.run(_plc_session(f"opc.tcp://127.0.0.1:{port}"))
     finally:
