@@ -3,9 +3,10 @@ the production store persisted (PackML states entered, finished parts).
 
 OEE = availability × performance × quality, the usual definitions:
 
-- **availability**: time in Execute over the report's span (from ``since``, or the first
-  recorded state, to ``until``), the planned production time being the whole span;
-- **performance**: ideal cycle time × parts over the time in Execute. The ideal cycle time is
+- **availability**: run time (Execute, and the acting states that finish a running part:
+  Holding, Suspending, Stopping) over the report's span (from ``since`` or the first recorded
+  state, whichever is later, to ``until``), the planned production time being the whole span;
+- **performance**: ideal cycle time × parts over the run time. The ideal cycle time is
   the caller's (a property of the line); without one the fastest 5 % of the span's own cycles
   stand in, and the report says so;
 - **quality**: good parts over parts.
@@ -21,6 +22,9 @@ from typing import Any
 
 from cell.failures import cause_category
 from cell.production.store import ProductionStore
+
+#: the states in which a part may be in production
+RUN_STATES = ("Execute", "Holding", "Suspending", "Stopping")
 
 
 def _t(stamp: str) -> datetime:
@@ -46,7 +50,8 @@ def shift_report(store: ProductionStore, since: str | None = None, until: str | 
     """The report as plain values (see the module doc)."""
     end = _t(until) if until else datetime.now(UTC)
     states = store.states_since(since)
-    start = _t(since) if since else (_t(states[0]["at"]) if states else end)
+    first = _t(states[0]["at"]) if states else end
+    start = max(_t(since), first) if since else first
     parts = [p for p in store.parts_since(since) if p["mode"] == "Production"
              and _t(p["finished"]) <= end]  # fmt: skip
     good = sum(p["outcome"] == "success" for p in parts)
@@ -58,7 +63,7 @@ def shift_report(store: ProductionStore, since: str | None = None, until: str | 
     cycles = sorted(p["cycle_s"] for p in parts if p["cycle_s"] is not None)
     spent = time_in_states(states, start, end)
     span = max((end - start).total_seconds(), 0.0)
-    execute = spent.get("Execute", 0.0)
+    execute = sum(spent.get(state, 0.0) for state in RUN_STATES)
     ideal_source = "given"
     if ideal_cycle_s is None and cycles:
         ideal_cycle_s = cycles[int(0.05 * (len(cycles) - 1))]
@@ -79,6 +84,7 @@ def shift_report(store: ProductionStore, since: str | None = None, until: str | 
             {"cause": c, "parts": n} for c, n in sorted(failed.items(), key=lambda kv: -kv[1])
         ],  # fmt: skip
         "time_in_state_s": dict(sorted(spent.items(), key=lambda kv: -kv[1])),
+        "run_time_s": execute,
         "median_cycle_s": statistics.median(cycles) if cycles else None,
         "ideal_cycle_s": ideal_cycle_s,
         "ideal_cycle_source": ideal_source if ideal_cycle_s else "none: no cycles",
