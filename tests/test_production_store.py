@@ -115,3 +115,17 @@ def test_a_part_whose_cycle_raised_is_interrupted_and_redone(tmp_path):
     assert store.begin_part(store.job(job.id), "r2", "Production") == 1  # the same part again
     with pytest.raises(StoreError, match="run id r2 is taken"):
         store.begin_part(store.job(job.id), "r2", "Production")
+
+
+def test_every_command_is_kept_with_who_gave_it_and_what_came_of_it(tmp_path):
+    from cell.production.packml import Command, CommandRefused
+    from cell.production.service import ProductionService
+
+    store = ProductionStore(tmp_path / "p.sqlite")
+    service = ProductionService("sim", store, tmp_path / "logs")  # not started: no worker
+    service.command(Command.RESET, "alice (operator)")
+    with pytest.raises(CommandRefused):
+        service.command(Command.CLEAR, "bob (operator)")
+    kept = [(c["who"], c["command"], c["result"]) for c in store.commands()]
+    assert kept[1] == ("alice (operator)", "Reset", "Resetting")
+    assert kept[0][:2] == ("bob (operator)", "Clear") and kept[0][2].startswith("refused: Clear")

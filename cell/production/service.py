@@ -113,19 +113,31 @@ class ProductionService:
 
     def command(self, cmd: Command, who: str = "") -> State:
         """Apply a PackML command; raises :class:`CommandRefused` where it is not allowed."""
-        starting = cmd is Command.START and cmd in allowed(self.machine.current)
-        if starting and self._next_job() is None:
-            raise CommandRefused("Start needs a job: store one first (StoreJob)")
-        state = self.machine.command(cmd)
-        self.last_command = f"{cmd.name.title()} by {who or 'unknown'} → {state.value}"
+        who = who or "unknown"
+        try:
+            starting = cmd is Command.START and cmd in allowed(self.machine.current)
+            if starting and self._next_job() is None:
+                raise CommandRefused("Start needs a job: store one first (StoreJob)")
+            state = self.machine.command(cmd)
+        except CommandRefused as exc:
+            self.store.record_command(who, cmd.name.title(), f"refused: {exc}")
+            raise
+        self.store.record_command(who, cmd.name.title(), state.value)
+        self.last_command = f"{cmd.name.title()} by {who} → {state.value}"
         log.info("command %s", self.last_command)
         if cmd is Command.ABORT:
-            self.stop_reason = f"Abort command ({who or 'unknown'})"
-            self.estop.request(who or "Abort command", "Abort command")
+            self.stop_reason = f"Abort command ({who})"
+            self.estop.request(who, "Abort command")
         return state
 
     def set_mode(self, mode: UnitMode, who: str = "") -> None:
-        self.machine.set_mode(mode)
+        try:
+            self.machine.set_mode(mode)
+        except CommandRefused as exc:
+            self.store.record_command(who or "unknown", f"SetUnitMode {mode.name.title()}",
+                                      f"refused: {exc}")  # fmt: skip
+            raise
+        self.store.record_command(who or "unknown", f"SetUnitMode {mode.name.title()}", "set")
         self.last_command = f"unit mode {mode.name.title()} by {who or 'unknown'}"
 
     def recipes(self) -> list[str]:

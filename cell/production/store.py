@@ -55,6 +55,13 @@ CREATE TABLE IF NOT EXISTS parts (
     finished TEXT
 );
 CREATE INDEX IF NOT EXISTS parts_job ON parts(job_id, status);
+CREATE TABLE IF NOT EXISTS commands (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at TEXT NOT NULL,
+    who TEXT NOT NULL,
+    command TEXT NOT NULL,
+    result TEXT NOT NULL            -- the state entered, or "refused: <why>"
+);
 CREATE TABLE IF NOT EXISTS states (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     at TEXT NOT NULL,
@@ -185,6 +192,18 @@ class ProductionStore:
         args = (state, reason, *([_now()] if stamp else []), job_id)
         self._write(f"UPDATE jobs SET state = ?, reason = ?{extra} WHERE id = ?", args)
         return self.job(job_id)
+
+    # ------------------------------------------------------------------ commands
+
+    def record_command(self, who: str, command: str, result: str) -> None:
+        """Append a command given (OPC UA, the page): who, what, and what came of it."""
+        self._write("INSERT INTO commands (at, who, command, result) VALUES (?, ?, ?, ?)",
+                    (_now(), who, command, result))  # fmt: skip
+
+    def commands(self, limit: int = 100) -> list[dict[str, Any]]:
+        """The newest ``limit`` commands, newest first."""
+        rows = self._rows("SELECT * FROM commands ORDER BY id DESC LIMIT ?", (limit,))
+        return [dict(r) for r in rows]
 
     # ------------------------------------------------------------------ state history
 
