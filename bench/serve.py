@@ -9,7 +9,10 @@ One run, one recipe, one seed:
 3. **parts per minute under serve**: a job of ``parts`` parts, from its first part's log start
    to its last part's log end (the index's stamps), RSS of the serving process after the
    first part and at the end;
-4. **parts per minute under `cell run`**: the same recipe, seed and number of cycles, measured
+4. **parts per minute with the operator's page open** (``page``): the same job again under
+   ``cell serve --web``, with a headless Chromium showing the page (its event stream, images,
+   overlay and plot updating with every part) the whole time;
+5. **parts per minute under `cell run`**: the same recipe, seed and number of cycles, measured
    the same way from its index.
 
 Parts per minute exclude start-up (imports, warm-up) on both sides, so the overhead is what
@@ -88,7 +91,10 @@ class _StateWatch:
                 pass
 
 
-async def _drive(endpoint: str, rounds: int, parts: int, recipe: str, pid: int) -> dict:
+async def _drive(endpoint: str, rounds: int, parts: int, recipe: str, pid: int,
+                 on_idle=None) -> dict:  # fmt: skip
+    """Latency rounds, then one job of ``parts``; ``on_idle`` is called once the cell is Idle
+    and before the job starts (the page run opens its browser there)."""
     import logging
 
     logging.getLogger("asyncua").setLevel(logging.ERROR)  # session-timeout notices
@@ -123,6 +129,8 @@ async def _drive(endpoint: str, rounds: int, parts: int, recipe: str, pid: int) 
         t0 = time.perf_counter()
         await cell.call_method(f"{ns}:Reset")
         await watch.until("Idle", after=t0)
+        if on_idle is not None:
+            await asyncio.get_running_loop().run_in_executor(None, on_idle)
         await cell.call_method(f"{ns}:StartJob", _int32(job))
         rss_first = None
         while True:
@@ -148,34 +156,63 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
 
 
+def _serve_job(folder: Path, tag: str, recipe: str, parts: int, rounds: int, seed: int,
+               cell: str, page: bool) -> tuple[dict, tuple[int, float]]:  # fmt: skip
+    """One `cell serve` process in ``folder/tag``: the rounds and the job; with ``page``, served
+    with ``--web`` and watched by a headless Chromium from Idle to the end."""
+    endpoint = f"opc.tcp://127.0.0.1:{_free_port()}"
+    logs, web = folder / f"{tag}-logs", _free_port()
+    extra = ["--web", f"127.0.0.1:{web}"] if page else []
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cell.cli", "serve", "--cell", cell, "--endpoint", endpoint,
+         "--state-dir", str(folder / f"{tag}-state"), "--log-dir", str(logs),
+         "--seed", str(seed), *extra],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    browsers: list = []
+
+    def open_page() -> None:
+        from bench.browser import Browser, OperatorPage
+
+        browser = Browser(folder / f"{tag}-profile")
+        browsers.append(browser)
+        OperatorPage(browser, f"http://127.0.0.1:{web}/").open()
+        browser.wait("document.body.dataset.state === 'Idle'", "the page shows the cell")
+
+    try:
+        driven = asyncio.run(_drive(endpoint, rounds, parts, recipe, proc.pid,
+                                    open_page if page else None))  # fmt: skip
+        if browsers:
+            driven["page_produced"] = browsers[0].js("Number(document.body.dataset.produced)")
+    finally:
+        for browser in browsers:
+            browser.close()
+        proc.terminate()
+        _, errors = proc.communicate(timeout=120)
+    if proc.returncode != 0:
+        raise RuntimeError(f"cell serve exited {proc.returncode}: {errors[-2000:]}")
+    return driven, parts_per_minute(logs)
+
+
 def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: int = 0,
-                cell: str = "sim") -> Table:  # fmt: skip
+                cell: str = "sim", page: bool = True) -> Table:  # fmt: skip
     """Run the benchmark (module doc); one table row per measurement."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        port = _free_port()
-        endpoint = f"opc.tcp://127.0.0.1:{port}"
-        serve_logs = folder / "serve-logs"
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "cell.cli", "serve", "--cell", cell, "--endpoint", endpoint,
-             "--state-dir", str(folder / "state"), "--log-dir", str(serve_logs),
-             "--seed", str(seed)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        try:
-            driven = asyncio.run(_drive(endpoint, rounds, parts, recipe, proc.pid))
-        finally:
-            proc.terminate()
-            _, errors = proc.communicate(timeout=120)
-        if proc.returncode != 0:
-            raise RuntimeError(f"cell serve exited {proc.returncode}: {errors[-2000:]}")
+        driven, (served_n, served_ppm) = _serve_job(folder, "serve", recipe, parts, rounds,
+                                                    seed, cell, page=False)  # fmt: skip
+        if page:
+            paged, (paged_n, paged_ppm) = _serve_job(folder, "page", recipe, parts, 0, seed,
+                                                     cell, page=True)  # fmt: skip
+            if paged["page_produced"] != paged_n:
+                raise RuntimeError(f"the page showed {paged['page_produced']} parts produced "
+                                   f"of {paged_n}")  # fmt: skip
         run_logs = folder / "run-logs"
         subprocess.run(
             [sys.executable, "-m", "cell.cli", "run", recipe, "--cell", cell, "--cycles",
              str(parts), "--seed", str(seed), "--log-dir", str(run_logs)],
             check=False, capture_output=True,
         )  # fmt: skip
-        served_n, served_ppm = parts_per_minute(serve_logs)
         run_n, run_ppm = parts_per_minute(run_logs)
     lat = driven["latencies_s"]
     rows: list[dict[str, Any]] = [
@@ -188,6 +225,16 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
          "unit": "parts/min"},
         {"measure": "serving overhead", "n": served_n,
          "median": 100.0 * (run_ppm - served_ppm) / run_ppm, "p95": None, "unit": "%"},
+    ]  # fmt: skip
+    if page:
+        rows += [
+            {"measure": "parts per minute, cell serve with the page open", "n": paged_n,
+             "median": paged_ppm, "p95": None, "unit": "parts/min"},
+            {"measure": "the open page's cost against cell serve", "n": paged_n,
+             "median": 100.0 * (served_ppm - paged_ppm) / served_ppm, "p95": None,
+             "unit": "%"},
+        ]  # fmt: skip
+    rows += [
         {"measure": "RSS of cell serve after part 1", "n": 1, "median": driven["rss_first_mb"],
          "p95": None, "unit": "MB"},
         {"measure": f"RSS of cell serve after part {served_n}", "n": 1,
@@ -197,5 +244,8 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
         f"recipe {recipe}, seed {seed}, cell {cell}; {rounds} rounds of Reset, Abort, Clear",
         "parts per minute from the first log's start to the last log's end (start-up excluded)",
     ]
+    if page:
+        notes.append("the page: headless Chromium on `cell serve --web`, open from Idle to the "
+                     "job's end, the same job and seed")  # fmt: skip
     title = f"cell serve against cell run: {parts} parts"
     return Table(title, ["measure", "n", "median", "p95", "unit"], rows, notes)

@@ -142,11 +142,16 @@ def areal(shape: BaseGeometry) -> BaseGeometry:
     return shapely.union_all(parts) if parts else Polygon()
 
 
+def boundary_rings(shape: BaseGeometry) -> list[np.ndarray]:
+    """The closed rings of a shape's boundary, outer and inner of every piece: each (N, 2),
+    mm, its first vertex repeated last."""
+    pieces = shape.geoms if hasattr(shape, "geoms") else [shape]
+    return [np.asarray(r.coords) for p in pieces for r in (p.exterior, *p.interiors)]
+
+
 def boundary_vertices(shape: BaseGeometry) -> np.ndarray:
     """Every vertex of a shape's boundary, outer and inner rings of every piece: (N, 2), mm."""
-    pieces = shape.geoms if hasattr(shape, "geoms") else [shape]
-    rings = [r for p in pieces for r in (p.exterior, *p.interiors)]
-    return np.concatenate([np.asarray(r.coords)[:-1] for r in rings])
+    return np.concatenate([ring[:-1] for ring in boundary_rings(shape)])
 
 
 def place(shape: BaseGeometry, center_mm: tuple[float, float], angle_deg: float) -> BaseGeometry:

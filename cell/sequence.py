@@ -162,6 +162,8 @@ class CycleRecord:
     estimate_wall_s: float = 0.0
     failure_kind: str = ""  # a FailureKind once failed
     failure: Failure | None = None
+    #: the peg in the peg-touch sensor frame as measured (mm, deg), once estimated
+    T_sp_p: SE2 | None = None
 
 
 class Cycle:
@@ -313,6 +315,7 @@ class Cycle:
     def _log_frames_and_truth(self) -> None:
         """The measured frames the estimate is composed with, and (simulation only) the truth."""
         T_sp_p, T_p_ee = self._measured_frames()
+        self.record.T_sp_p = T_sp_p
         self.p.logger.data(
             self.now(),
             topics.FRAMES,

@@ -69,6 +69,12 @@ def test_viewer_and_operator_on_the_operator_page(tmp_path):
         page.wait("document.getElementById('img-hole').naturalWidth === 320", "the hole image")
         assert page.js("Number(document.body.dataset.images)") >= 2  # updated with the parts
         assert page.js("Number(document.getElementById('wrench').dataset.samples)") > 10
+        # the registration drawn on the hole image; every device of the open cell up
+        page.wait("Number(document.getElementById('overlay').dataset.points) > 50", "overlay")
+        assert page.js("document.querySelectorAll('#overlay polyline').length") >= 2  # + truth
+        assert "confidence" in page.js("document.getElementById('estimate-line').textContent")
+        assert page.js("document.querySelectorAll('#devices tr[data-ok=true]').length") >= 3
+        assert page.js("document.body.dataset.devicesDown") == "0"
         # a failed part: its audit opens from the table
         op.start_job("usb_c_weak", 1)
         op.wait_state("Complete")

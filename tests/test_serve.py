@@ -147,6 +147,7 @@ async def _device_killed_session(service, endpoint: str) -> dict:
             await plc.start_job(job)
             await plc.wait_for("Status/State", lambda v: v in ("Aborted", "Complete"), "an end")
             seen["reason"] = await plc.read("Status/StopReason")
+            seen["devices_at_abort"] = service.snapshot()["devices"]["roles"]
             seen["allowed"] = await plc.read("Status/AllowedCommands")
             await plc.wait_for("Status/State", lambda _v: bool(alarms), "the abort's event", 30)
             seen["alarms"] = list(alarms)
@@ -158,6 +159,7 @@ async def _device_killed_session(service, endpoint: str) -> dict:
             seen["job"] = await plc.json("Jobs/Current")
             seen["recent"] = await plc.json("Results/Recent")
             seen["defective"] = await plc.read("Admin/ProdDefectiveCount")
+            seen["devices_at_end"] = service.snapshot()["devices"]["roles"]
     finally:
         await server.stop()
     return seen
@@ -191,6 +193,11 @@ def test_a_device_killed_during_execute_aborts_naming_it_and_clear_reset_recover
     outcomes = [(r["part"], r["outcome"], r["failure_kind"]) for r in reversed(seen["recent"])]
     assert outcomes == [(1, "success", ""), (2, "failed", "device"), (3, "success", "")]
     assert seen["defective"] == 1
+    # what the operator's page shows: the F/T sensor down (with why) at the abort, then back
+    down_at_abort = [(r["role"], d["name"]) for r in seen["devices_at_abort"]
+                     for d in r["devices"] if not d["ok"]]  # fmt: skip
+    assert down_at_abort == [("robot", "ft_sensor")], seen["devices_at_abort"]
+    assert all(r["ok"] for r in seen["devices_at_end"]), seen["devices_at_end"]
 
 
 async def _start_job_and_wait(endpoint: str, parts: int, at_least: int) -> None:

@@ -428,13 +428,19 @@ def bench_serve(
     recipe: str = typer.Option("usb_c", help="connector recipe name"),
     seed: int = typer.Option(0),
     cell: str = typer.Option("sim", help=CELL_HELP),
+    page: bool = typer.Option(
+        True,
+        "--page/--no-page",
+        help="also run the job with the operator's page open in headless Chromium (needs chromium)",
+    ),  # fmt: skip
     out_dir: Path | None = typer.Option(None, "--out", help="write the table here (md, csv)"),
     json_out: bool = typer.Option(False, "--json", help="print the table as JSON"),
 ) -> None:
     """What serving over OPC UA costs: command-to-state latency (median, p95), parts per
-    minute under cell serve against cell run (same recipe and seed), and the server's
-    memory after the first and the last part (a leak shows as growth)."""
+    minute under cell serve against cell run (same recipe and seed), the same with the
+    operator's page open, and the server's memory after the first and the last part (a leak
+    shows as growth)."""
     from bench.serve import bench_serve as run_bench
 
-    table = run_bench(recipe, parts, rounds, seed, cell)
+    table = run_bench(recipe, parts, rounds, seed, cell, page)
     _bench_report(table, out_dir, "serve", json_out, {"parts": parts, "seed": seed})

@@ -28,16 +28,19 @@ import logging
 import math
 import shutil
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from cell.contracts import down_devices
 from cell.errors import CellError
 from cell.estop import EStop
 from cell.failures import FailureKind
 from cell.locate import available
 from cell.logs import index as logindex
 from cell.logs.retention import RetentionPolicy, prune
+from cell.production.overlay import hole_image_overlay
 from cell.production.packml import (
     Command,
     CommandRefused,
@@ -56,6 +59,10 @@ log = logging.getLogger(__name__)
 PART_FAILURES = frozenset({FailureKind.INSERTION, FailureKind.FORCE_LIMIT, FailureKind.ESTIMATION})
 #: how many results the service keeps at hand for its readers
 RECENT_RESULTS = 20
+#: how often (s) the worker asks the open cell's plugins for their health while at rest
+HEALTH_PERIOD_S = 2.0
+#: the cell's plugin roles, in the order readers show them
+ROLES = ("sensor", "robot", "estimator")
 
 
 class ProductionService:
@@ -99,6 +106,11 @@ class ProductionService:
         #: the last insertion's axial force against depth (≤ 200 samples; N, mm) and the
         #: recipe's mating force and force limit, for the page's plot; None before one
         self.last_wrench: dict[str, Any] | None = None
+        #: the last estimate drawn on the hole image (:mod:`cell.production.overlay`)
+        self.last_overlay: dict[str, Any] | None = None
+        #: what each plugin (and the devices behind it) last reported: see :meth:`_probe`
+        self.devices: dict[str, Any] = {"checked": None, "roles": []}
+        self._probed_at = 0.0
         self._closing = False
         self.reconciled = self._reconcile()
         self.machine.listeners.append(self._state_entered)
@@ -191,6 +203,7 @@ class ProductionService:
             "recipe": self.runner.recipe.name if self.runner is not None else "",
             "job": job.as_dict() if job is not None else None,
             "counters": self.store.counters(),
+            "devices": self.devices,
         }
 
     def close(self) -> None:
@@ -231,6 +244,8 @@ class ProductionService:
             state = self.machine.current
             if not state.acting and state is not State.EXECUTE:
                 generation = self.machine.wait_change(generation, 0.5)
+                if time.monotonic() - self._probed_at >= HEALTH_PERIOD_S:
+                    self._probe()
                 continue
             try:
                 acts.get(state, lambda: None)()
@@ -240,6 +255,31 @@ class ProductionService:
                 self._fault(f"{state.value}: {exc}")
                 if state is State.ABORTING:
                     self.machine.state_complete(State.ABORTING)
+
+    def _probe(self) -> None:
+        """Ask the open cell's plugins for their health (on the worker thread, which owns the
+        cell) and keep it for readers: per role, its plugin, ok, and each device's line, a
+        device that is down with its reason. A closed cell keeps what was last seen."""
+        self._probed_at = time.monotonic()
+        runner = self.runner
+        if runner is None:
+            return
+        roles = []
+        for role in ROLES:
+            plugin = getattr(runner, role)
+            try:
+                report = plugin.health()
+            except Exception as exc:  # a health call that fails is that plugin down
+                report = {"ok": False, role: f"health check failed: {exc}"}
+            roles.append(_role_status(role, plugin.plugin_name, report))
+        self._set_devices(roles)
+
+    def _set_devices(self, roles: list[dict[str, Any]]) -> None:
+        devices = {"checked": time.time(), "roles": roles}
+        changed = roles != self.devices["roles"]
+        self.devices = devices
+        if changed:
+            self._changed()
 
     def _fault(self, reason: str) -> None:
         log.error("abort: %s", reason)
@@ -284,10 +324,17 @@ class ProductionService:
     def _open(self, recipe_path: Path) -> None:
         self._close_runner()
         self.estop.reset()
-        runner = Runner(recipe_path, self.cell_path, self.seed, self.estimator, self.log_dir,
-                        estop=self.estop)  # fmt: skip
+        try:
+            runner = Runner(recipe_path, self.cell_path, self.seed, self.estimator,
+                            self.log_dir, estop=self.estop)  # fmt: skip
+        except Exception as exc:  # the reader sees which device kept the cell from opening
+            self._set_devices([{"role": "cell", "plugin": self.cell_name, "ok": False,
+                                "devices": [{"name": "open", "ok": False,
+                                             "detail": str(exc)}]}])  # fmt: skip
+            raise
         runner.observers.append(self._cycle_entered)
         self.runner = runner
+        self._probe()
 
     def _close_runner(self) -> None:
         runner, self.runner = self.runner, None
@@ -323,6 +370,9 @@ class ProductionService:
         self.job = self.store.job(job.id)
         self.cycle_state = ""
         self._changed()
+        device_fault = result.failure_kind in (FailureKind.DEVICE, FailureKind.DEVICE_TIMEOUT)
+        if device_fault or time.monotonic() - self._probed_at >= HEALTH_PERIOD_S:
+            self._probe()  # after a device fault: which one, before Aborting closes the cell
         if result.outcome != "success" and not _part_failure(result):
             self._fault(result.cause)
         if self.retention is not None:
@@ -339,6 +389,8 @@ class ProductionService:
                 "insertion_force_n": self.runner.recipe.process.insertion_force_n,
                 "force_limit_n": self.runner.recipe.process.force_limit_n,
             }
+        if getattr(record, "estimate", None) is not None:
+            self.last_overlay = hole_image_overlay(record, self.runner.recipe)
         frames = {k: getattr(record, k, None) for k in ("peg", "hole")}
         images = {k: f.image for k, f in frames.items() if f is not None}
         if images:
@@ -391,6 +443,22 @@ class ProductionService:
         except CellError:
             entries = []
         return self.store.reconcile({e["run_id"]: e for e in entries})
+
+
+def _role_status(role: str, plugin: str, report: dict[str, Any]) -> dict[str, Any]:
+    """One role's health for readers: ``{"role", "plugin", "ok", "devices": [{"name", "ok",
+    "detail"}]}``, from a plugin's health report (its text values; a value marked down is a
+    device that is down, with its reason)."""
+    downed = down_devices(report)
+    lines = [
+        {"name": k, "ok": k not in downed, "detail": downed.get(k, v)}
+        for k, v in report.items()
+        if k != "ok" and isinstance(v, str)
+    ]
+    ok = bool(report.get("ok", True))
+    if not ok and not downed:
+        lines.append({"name": role, "ok": False, "detail": "reports a fault, naming no device"})
+    return {"role": role, "plugin": plugin, "ok": ok, "devices": lines}
 
 
 def _part_failure(result: CycleResult) -> bool:

@@ -11,6 +11,8 @@ Routes:
 - ``POST /api/command/{Command}``, ``POST /api/jobs`` (``recipe``, ``quantity``): operators
   only (401 without a session, 403 for a viewer, 409 when the PackML model refuses);
 - ``GET /api/image/{peg|hole}``: the last touch's tactile image, PNG;
+- ``GET /api/overlay``: the last estimate drawn on the hole image, in its pixels
+  (:mod:`cell.production.overlay`), or 404 before one;
 - ``GET /audit/{run_id}``: the audit report of a part's log (``cell audit --report``),
   generated on first request and cached.
 
@@ -47,6 +49,9 @@ PAGE = Path(__file__).with_name("web_page.html")
 COOKIE = "t2i_session"
 #: the span the page's OEE covers (h)
 SHIFT_HOURS = 8.0
+#: the least time (s) between two state events of one stream: a burst of changes (a cycle's
+#: states, a result) is sent as one document
+MIN_EVENT_INTERVAL_S = 0.1
 
 
 class Sessions:
@@ -111,6 +116,8 @@ class _Page:
         )
         self.subscribers: set[asyncio.Queue] = set()
         self.loop: asyncio.AbstractEventLoop | None = None
+        self._version = 0  # counts the service's changes
+        self._shared: tuple[int, str] | None = None  # (version, the event streams' document)
         service.listeners.append(self._changed)
 
     def app(self) -> Starlette:
@@ -123,10 +130,12 @@ class _Page:
             Route("/api/command/{name}", self.command, methods=["POST"]),
             Route("/api/jobs", self.store_job, methods=["POST"]),
             Route("/api/image/{kind}", self.image),
+            Route("/api/overlay", self.overlay),
             Route("/audit/{run_id}", self.audit),
         ])  # fmt: skip
 
     def _changed(self) -> None:  # on the thread that changed the service
+        self._version += 1
         if self.loop is not None:
             for q in list(self.subscribers):
                 self.loop.call_soon_threadsafe(q.put_nowait, "state")
@@ -160,6 +169,14 @@ class _Page:
             snap["sign_in"] = self.users is not None
         return snap
 
+    def shared_doc(self) -> str:
+        """The event streams' document as JSON, built once per change however many pages
+        are open (it is the same for all: a stream carries no sign-in)."""
+        version = self._version  # read first: a change while building makes it stale
+        if self._shared is None or self._shared[0] != version:
+            self._shared = (version, json.dumps(self.state_doc(None), default=str))
+        return self._shared[1]
+
     async def page(self, request: Request) -> Response:
         return HTMLResponse(PAGE.read_text())
 
@@ -173,14 +190,14 @@ class _Page:
 
         async def stream():
             try:
-                yield f"event: state\ndata: {json.dumps(self.state_doc(None), default=str)}\n\n"
+                yield f"event: state\ndata: {self.shared_doc()}\n\n"
                 while True:
                     try:
                         await asyncio.wait_for(queue.get(), timeout=1.0)
+                        await asyncio.sleep(MIN_EVENT_INTERVAL_S)
                         while not queue.empty():
                             queue.get_nowait()
-                        doc = json.dumps(self.state_doc(None), default=str)
-                        yield f"event: state\ndata: {doc}\n\n"
+                        yield f"event: state\ndata: {self.shared_doc()}\n\n"
                     except TimeoutError:
                         yield f"event: beat\ndata: {time.time()}\n\n"
             finally:
@@ -246,6 +263,11 @@ class _Page:
         if png is None:
             return Response(status_code=404)
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+    async def overlay(self, request: Request) -> Response:
+        if self.service.last_overlay is None:
+            return JSONResponse({"error": "no estimate yet"}, status_code=404)
+        return JSONResponse(self.service.last_overlay, headers={"Cache-Control": "no-store"})
 
     async def audit(self, request: Request) -> Response:
         run_id = request.path_params["run_id"]
