@@ -11,7 +11,9 @@ One run, one recipe, one seed:
    first part and at the end;
 4. **parts per minute with the operator's page open** (``page``): the same job again under
    ``cell serve --web``, with a headless Chromium showing the page (its event stream, images,
-   overlay and plot updating with every part) the whole time;
+   overlay and plot updating with every part) the whole time; runs without and with the page
+   alternate ``repeats`` times, and the page's cost is the median of each pair's difference
+   (this machine's run-to-run noise is a few per cent);
 5. **parts per minute under `cell run`**: the same recipe, seed and number of cycles, measured
    the same way from its index.
 
@@ -182,7 +184,9 @@ def _serve_job(folder: Path, tag: str, recipe: str, parts: int, rounds: int, see
     try:
         driven = asyncio.run(_drive(endpoint, rounds, parts, recipe, proc.pid,
                                     open_page if page else None))  # fmt: skip
-        if browsers:
+        if browsers:  # the page shows the last part within its event interval
+            browsers[0].wait(f"Number(document.body.dataset.produced) >= {parts}",
+                             "the page shows every part", 30)  # fmt: skip
             driven["page_produced"] = browsers[0].js("Number(document.body.dataset.produced)")
     finally:
         for browser in browsers:
@@ -195,18 +199,28 @@ def _serve_job(folder: Path, tag: str, recipe: str, parts: int, rounds: int, see
 
 
 def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: int = 0,
-                cell: str = "sim", page: bool = True) -> Table:  # fmt: skip
+                cell: str = "sim", page: bool = True, repeats: int = 3) -> Table:  # fmt: skip
     """Run the benchmark (module doc); one table row per measurement."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        driven, (served_n, served_ppm) = _serve_job(folder, "serve", recipe, parts, rounds,
-                                                    seed, cell, page=False)  # fmt: skip
-        if page:
-            paged, (paged_n, paged_ppm) = _serve_job(folder, "page", recipe, parts, 0, seed,
-                                                     cell, page=True)  # fmt: skip
-            if paged["page_produced"] != paged_n:
-                raise RuntimeError(f"the page showed {paged['page_produced']} parts produced "
-                                   f"of {paged_n}")  # fmt: skip
+        served, paged, costs = [], [], []
+        for i in range(repeats if page else 1):
+            first = i == 0
+            job, (served_n, ppm) = _serve_job(
+                folder, f"serve{i}", recipe, parts, rounds if first else 0, seed, cell, False
+            )
+            if first:
+                driven = job  # the latency rounds and memory are the first run's
+            served.append(ppm)
+            if page:
+                shown, (paged_n, paged_ppm) = _serve_job(folder, f"page{i}", recipe, parts, 0,
+                                                         seed, cell, page=True)  # fmt: skip
+                if shown["page_produced"] != paged_n:
+                    raise RuntimeError(f"the page showed {shown['page_produced']} parts "
+                                       f"produced of {paged_n}")  # fmt: skip
+                paged.append(paged_ppm)
+                costs.append(100.0 * (ppm - paged_ppm) / ppm)
+        served_ppm = statistics.median(served)
         run_logs = folder / "run-logs"
         subprocess.run(
             [sys.executable, "-m", "cell.cli", "run", recipe, "--cell", cell, "--cycles",
@@ -219,8 +233,8 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
         {"measure": "command → state (OPC UA, notified)", "n": len(lat),
          "median": statistics.median(lat) * 1e3, "p95": _percentile(lat, 0.95) * 1e3,
          "unit": "ms"},
-        {"measure": "parts per minute, cell serve", "n": served_n, "median": served_ppm,
-         "p95": None, "unit": "parts/min"},
+        {"measure": "parts per minute, cell serve", "n": served_n * len(served),
+         "median": served_ppm, "p95": None, "unit": "parts/min"},
         {"measure": "parts per minute, cell run", "n": run_n, "median": run_ppm, "p95": None,
          "unit": "parts/min"},
         {"measure": "serving overhead", "n": served_n,
@@ -228,11 +242,11 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
     ]  # fmt: skip
     if page:
         rows += [
-            {"measure": "parts per minute, cell serve with the page open", "n": paged_n,
-             "median": paged_ppm, "p95": None, "unit": "parts/min"},
-            {"measure": "the open page's cost against cell serve", "n": paged_n,
-             "median": 100.0 * (served_ppm - paged_ppm) / served_ppm, "p95": None,
-             "unit": "%"},
+            {"measure": "parts per minute, cell serve with the page open",
+             "n": paged_n * len(paged), "median": statistics.median(paged), "p95": None,
+             "unit": "parts/min"},
+            {"measure": "the open page's cost against cell serve (per pair)", "n": len(costs),
+             "median": statistics.median(costs), "p95": max(costs), "unit": "%"},
         ]  # fmt: skip
     rows += [
         {"measure": "RSS of cell serve after part 1", "n": 1, "median": driven["rss_first_mb"],
@@ -246,6 +260,7 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
     ]
     if page:
         notes.append("the page: headless Chromium on `cell serve --web`, open from Idle to the "
-                     "job's end, the same job and seed")  # fmt: skip
+                     f"job's end, the same job and seed; {repeats} alternating pairs, the "
+                     "cost's p95 column is the worst pair")  # fmt: skip
     title = f"cell serve against cell run: {parts} parts"
     return Table(title, ["measure", "n", "median", "p95", "unit"], rows, notes)

@@ -25,6 +25,7 @@ from cell.failures import count_causes, first_of_each
 from cell.geometry import pose_error
 from cell.locate import locate
 from cell.logs import index as logindex
+from cell.logs.summary import summary_of_cycle
 from cell.recipe import CellConfig, ConnectorRecipe, load_cell, load_recipe
 from cell.sequence import Cycle, Plugins
 from cell.world import SimWorld
@@ -204,7 +205,6 @@ class Runner:
             logger.close_cycle()
         self.last_record = record
         elapsed = time.perf_counter() - t0
-        self._index(Path(path), run_id, started, record)
         est = record.estimate
         truth = error = None
         if (
@@ -221,6 +221,11 @@ class Runner:
             if est is not None:
                 et, er = pose_error(est.T_sp_sh, T_true, self.recipe.symmetry)
                 error = {"trans_mm": et, "rot_deg": er}
+        summary = summary_of_cycle(
+            cell=self.cell.name, seed=self.seed, cycle=cycle, estimator=self.cell.estimator.plugin,
+            software=f"touch2insert {__version__}", record=record, error=error, cycle_s=elapsed,
+        )  # fmt: skip
+        self._index(Path(path), run_id, started, record, summary)
         return CycleResult(
             cycle,
             record.outcome,
@@ -239,8 +244,9 @@ class Runner:
             str(record.failure_kind or ""),
         )
 
-    def _index(self, path: Path, run_id: str, started: datetime, record) -> None:
-        """Append the finished log to the folder's tamper-evident index."""
+    def _index(self, path: Path, run_id: str, started: datetime, record,
+               summary: dict[str, Any]) -> None:  # fmt: skip
+        """Append the finished log, with its summary, to the folder's tamper-evident index."""
         if not path.exists():
             return
         entry = logindex.entry_of_file(
@@ -252,6 +258,7 @@ class Runner:
             recipe_hash=self.recipe.content_hash(),
             outcome=record.outcome,
             cause=record.cause,
+            summary=summary,
         )
         logindex.append(path.parent, entry)
 

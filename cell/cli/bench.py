@@ -270,12 +270,29 @@ def bench_logs(
     runs: int = typer.Option(1000, min=1, help="generated runs in the index"),
     repeats: int = typer.Option(5, min=1, help="timed repetitions per query"),
     seed: int = typer.Option(0),
+    cells: int = typer.Option(
+        1,
+        min=1,
+        help="more than 1: a fleet's index across this many cells' folders, "
+        "exported to Parquet and queried with DuckDB (bench/fleet.py)",  # fmt: skip
+    ),
+    out_dir: Path | None = typer.Option(None, "--out", help="write the fleet table here"),
+    json_out: bool = typer.Option(False, "--json", help="print the fleet table as JSON"),
 ) -> None:
-    """Time `cell logs ls` (a fresh process each time) over a generated index."""
+    """Time `cell logs ls` (a fresh process each time) over a generated index; with
+    --cells N, the fleet export and its named queries over the runs spread across N cells."""
     import statistics
     import tempfile
 
     from bench.logs import generate_index, time_command
+
+    if cells > 1:
+        from bench.fleet import bench_fleet
+
+        with tempfile.TemporaryDirectory() as tmp:
+            table = bench_fleet(Path(tmp), runs, cells, repeats, seed)
+        _bench_report(table, out_dir, "fleet", json_out, {"runs": runs, "cells": cells})
+        return
 
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -432,7 +449,10 @@ def bench_serve(
         True,
         "--page/--no-page",
         help="also run the job with the operator's page open in headless Chromium (needs chromium)",
-    ),  # fmt: skip
+    ),
+    repeats: int = typer.Option(
+        3, min=1, help="alternating pairs of runs without and with the page (medians reported)"
+    ),
     out_dir: Path | None = typer.Option(None, "--out", help="write the table here (md, csv)"),
     json_out: bool = typer.Option(False, "--json", help="print the table as JSON"),
 ) -> None:
@@ -442,5 +462,5 @@ def bench_serve(
     shows as growth)."""
     from bench.serve import bench_serve as run_bench
 
-    table = run_bench(recipe, parts, rounds, seed, cell, page)
+    table = run_bench(recipe, parts, rounds, seed, cell, page, repeats)
     _bench_report(table, out_dir, "serve", json_out, {"parts": parts, "seed": seed})

@@ -85,6 +85,12 @@ def append(log_dir: Path, entry: dict[str, Any]) -> dict[str, Any]:
 
     A torn last line is terminated first (``verify`` reports it, ``repair`` sets it aside);
     the new line chains on from the last valid one, or from the folder's anchor."""
+    return append_many(log_dir, [entry])[0]
+
+
+def append_many(log_dir: Path, entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Append entries in order under one lock and one fsync (an import of many runs), each
+    chained and signed as :func:`append` does one; returns the written lines."""
     log_dir.mkdir(parents=True, exist_ok=True)
     path = log_dir / INDEX_NAME
     with open(path, "a+b") as f:
@@ -106,17 +112,22 @@ def append(log_dir: Path, entry: dict[str, Any]) -> dict[str, Any]:
                 seq, prev = anchor
             else:
                 seq, prev = 0, GENESIS
-            line = dict(entry, seq=seq + 1, prev=prev)
-            line["hash"] = line_hash(line)
-            line["mac"] = logkey.sign(line["hash"])
+            lines = []
+            for entry in entries:
+                seq += 1
+                line = dict(entry, seq=seq, prev=prev)
+                line["hash"] = prev = line_hash(line)
+                line["mac"] = logkey.sign(line["hash"])
+                lines.append(line)
             f.seek(0, os.SEEK_END)
-            f.write((json.dumps(line, sort_keys=True) + "\n").encode())
+            f.write(b"".join((json.dumps(x, sort_keys=True) + "\n").encode() for x in lines))
             f.flush()
             os.fsync(f.fileno())
-            logkey.write_anchor(log_dir, line["seq"], line["hash"])
+            if lines:
+                logkey.write_anchor(log_dir, lines[-1]["seq"], lines[-1]["hash"])
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
-    return line
+    return lines
 
 
 def read(log_dir: Path) -> list[dict[str, Any]]:
@@ -250,10 +261,13 @@ def new_entry(
     recipe_hash: str = "",
     start: str = "",
     end: str = "",
+    summary: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One index entry as :func:`append` takes it (it adds ``seq``, ``prev``, ``hash`` and
     ``mac``): the one place the fields are named. ``start``/``end`` are ISO times ("" when
-    unknown, as for a repaired log)."""
+    unknown, as for a repaired log); ``summary`` is the run's :mod:`cell.logs.summary` record
+    (absent in lines written before it existed, and in repaired ones)."""
+    extra = {} if summary is None else {"summary": summary}
     return {
         "run_id": run_id,
         "start": start,
@@ -264,10 +278,11 @@ def new_entry(
         "cause": cause,
         "file": file,
         "sha256": sha256,
+        **extra,
     }
 
 
-def entry_of_file(path: Path, **fields: str) -> dict[str, Any]:
+def entry_of_file(path: Path, **fields: Any) -> dict[str, Any]:
     """:func:`new_entry` for the log file ``path`` (its name and SHA-256 filled in)."""
     return new_entry(file=path.name, sha256=file_sha256(path), **fields)
 

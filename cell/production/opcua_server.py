@@ -87,7 +87,7 @@ class CellServer:
         self.events.event.Severity = 800
         loop = asyncio.get_running_loop()
         self._dirty = asyncio.Event()
-        self._listener = lambda: loop.call_soon_threadsafe(self._dirty.set)
+        self._listener = lambda _what: loop.call_soon_threadsafe(self._dirty.set)
         self.service.listeners.append(self._listener)
         await self._publish()
         await self.server.start()

@@ -18,8 +18,9 @@ One worker thread does what each state asks and nothing else touches the cell:
   (retract, release), then closes the cell (devices released); **Clearing** clears the latch.
 
 Results, jobs and counters live in the :class:`ProductionStore`; the log of every part is
-the ordinary MCAP log with its index line. ``listeners`` are told of every change (state,
-cycle state, result) on the thread that made it.
+the ordinary MCAP log with its index line. ``listeners`` are told of every change on the
+thread that made it, with what changed: ``"cycle"`` (only the cycle's state within Execute)
+or ``"state"`` (anything else: PackML state, job, result, devices).
 """
 
 from __future__ import annotations
@@ -95,7 +96,7 @@ class ProductionService:
         self.stop_reason = ""
         self.aborts = 0  # a counter readers watch to raise one alarm per abort
         self.last_command = ""
-        self.listeners: list[Callable[[], None]] = []
+        self.listeners: list[Callable[[str], None]] = []
         #: told ``(cycle, state)`` of every state each cycle enters, on the worker thread
         self.cycle_observers: list[Callable[[int, str], None]] = []
         self._job_abort: str | None = None
@@ -223,10 +224,10 @@ class ProductionService:
         self.store.record_state(state.value, mode, self.stop_reason if state.acting else "")
         self._changed()
 
-    def _changed(self) -> None:
+    def _changed(self, what: str = "state") -> None:
         for listener in list(self.listeners):
             try:
-                listener()
+                listener(what)
             except Exception:  # a reader's failure never stops production
                 log.exception("listener failed")
 
@@ -345,7 +346,7 @@ class ProductionService:
         self.cycle_state = state
         for observer in list(self.cycle_observers):
             observer(self._cycle_index, state)
-        self._changed()
+        self._changed("cycle")
 
     def _execute_part(self) -> None:
         job, runner = self.job, self.runner

@@ -4,8 +4,10 @@ Routes:
 
 - ``GET /``: the page (one HTML file, plain JavaScript, no build step);
 - ``GET /api/state``: the service's snapshot, the last results and who is signed in;
-- ``GET /api/events``: server-sent events, one ``state`` event per change and a ``beat``
-  every second, so the page can show *stale* when the beats stop;
+- ``GET /api/events``: server-sent events: a ``state`` event (the whole document) when
+  anything but the cycle's state changed, a small ``cycle`` event when only that did (a
+  cycle enters about eight states a part), and a ``beat`` every second, so the page can show
+  *stale* when the beats stop;
 - ``POST /api/login`` (form ``name``, ``password``), ``POST /api/logout``: sessions are random
   tokens in an HttpOnly, SameSite=Strict cookie, expiring after ``session_hours``;
 - ``POST /api/command/{Command}``, ``POST /api/jobs`` (``recipe``, ``quantity``): operators
@@ -51,7 +53,7 @@ COOKIE = "t2i_session"
 SHIFT_HOURS = 8.0
 #: the least time (s) between two state events of one stream: a burst of changes (a cycle's
 #: states, a result) is sent as one document
-MIN_EVENT_INTERVAL_S = 0.1
+MIN_EVENT_INTERVAL_S = 0.25
 
 
 class Sessions:
@@ -134,11 +136,12 @@ class _Page:
             Route("/audit/{run_id}", self.audit),
         ])  # fmt: skip
 
-    def _changed(self) -> None:  # on the thread that changed the service
-        self._version += 1
+    def _changed(self, what: str) -> None:  # on the thread that changed the service
+        if what != "cycle":
+            self._version += 1
         if self.loop is not None:
             for q in list(self.subscribers):
-                self.loop.call_soon_threadsafe(q.put_nowait, "state")
+                self.loop.call_soon_threadsafe(q.put_nowait, what)
 
     def who(self, request: Request) -> User | None:
         return self.sessions.user(request.cookies.get(COOKIE))
@@ -160,10 +163,10 @@ class _Page:
             shift={k: shift[k] for k in ("availability", "performance", "quality", "oee")},
             images=self.service.image_versions(),
             wrench=self.service.last_wrench,
-            recipes=self.service.recipes(),
             server_time=time.time(),
         )
-        if request is not None:
+        if request is not None:  # the page's first read: also what its job form offers
+            snap["recipes"] = self.service.recipes()
             user = self.who(request)
             snap["user"] = None if user is None else {"name": user.name, "role": user.role}
             snap["sign_in"] = self.users is not None
@@ -176,6 +179,12 @@ class _Page:
         if self._shared is None or self._shared[0] != version:
             self._shared = (version, json.dumps(self.state_doc(None), default=str))
         return self._shared[1]
+
+    def _execute_state(self) -> str:
+        from cell.production.packml import State
+
+        running = self.service.machine.current is State.EXECUTE
+        return self.service.cycle_state if running else ""
 
     async def page(self, request: Request) -> Response:
         return HTMLResponse(PAGE.read_text())
@@ -193,11 +202,15 @@ class _Page:
                 yield f"event: state\ndata: {self.shared_doc()}\n\n"
                 while True:
                     try:
-                        await asyncio.wait_for(queue.get(), timeout=1.0)
+                        changes = {await asyncio.wait_for(queue.get(), timeout=1.0)}
                         await asyncio.sleep(MIN_EVENT_INTERVAL_S)
                         while not queue.empty():
-                            queue.get_nowait()
-                        yield f"event: state\ndata: {self.shared_doc()}\n\n"
+                            changes.add(queue.get_nowait())
+                        if changes == {"cycle"}:
+                            cycle = json.dumps({"execute_state": self._execute_state()})
+                            yield f"event: cycle\ndata: {cycle}\n\n"
+                        else:
+                            yield f"event: state\ndata: {self.shared_doc()}\n\n"
                     except TimeoutError:
                         yield f"event: beat\ndata: {time.time()}\n\n"
             finally:
