@@ -12,7 +12,7 @@ import contextlib
 import csv
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -252,12 +252,15 @@ def estimation_errors(
     method: Callable,
     symmetry,
     progress: Callable[[], None] | None = None,
+    indices: Sequence[int] | None = None,
 ) -> list[PoseError]:
+    """The errors of ``method`` on the dataset's poses (or on ``indices`` of them)."""
     from cell.sequence import retouch_reason
 
     bg = ds.background()
     out = []
-    for i, truth in enumerate(ds.poses):
+    for i in range(len(ds.poses)) if indices is None else indices:
+        truth = ds.poses[i]
         peg, hole = ds.frames(i)
         est, seconds, failed = timed_estimate(method, peg, hole, bg)
         if failed:
@@ -439,11 +442,16 @@ def estimation_table(
     precision: str,
     title: str,
     progress: Callable[[str, int], Any] = _no_progress,
+    executor=None,
 ) -> tuple[Table, dict[tuple[str, str], list[PoseError]]]:
     """Paper Table I over ``datasets``: one row per (method, connector), touch2insert once per
     gradient model, ``touch2insert+retouch`` as the cell runs it; also every row's errors by
     (method, connector). ``progress(label, total)`` is a context manager per dataset that
-    yields a callable advancing it by one estimate."""
+    yields a callable advancing it by one estimate. With an ``executor`` other than local
+    (:mod:`bench.executor`), the estimates run as its tasks (:mod:`bench.estimation_tasks`);
+    the rows are the same."""
+    from bench.estimation_tasks import retouch_errors, single_touch_errors
+
     table = Table(title, ESTIMATION_COLUMNS)
     results: dict[tuple[str, str], list[PoseError]] = {}
     for ds in datasets:
@@ -452,12 +460,11 @@ def estimation_table(
         retouch = models if "touch2insert+retouch" in methods else []
         with progress(ds.recipe.name, (len(chosen) + len(retouch)) * len(ds.poses)) as advance:
             for name, fn in chosen.items():
-                errs = estimation_errors(ds, fn, ds.recipe.symmetry, advance)
+                errs = single_touch_errors(executor, ds, name, fn, (models, precision), advance)
                 results[(name, ds.recipe.name)] = errs
                 table.rows.append(estimation_row(name, ds.recipe, errs))
             for m in retouch:
-                est = t2i_estimator(ds.recipe, m, precision)
-                errs, n = retouched_errors(ds, est, advance)
+                errs, n = retouch_errors(executor, ds, m, precision, advance)
                 name = f"{t2i_method(m, precision)}+retouch"
                 results[(name, ds.recipe.name)] = errs
                 table.rows.append(estimation_row(name, ds.recipe, errs, {"re-touched": n}))

@@ -87,6 +87,30 @@ RECIPE_OPTION = typer.Option(
     [], help="extra recipes to benchmark, files or names (repeatable)", show_default=False
 )
 
+EXECUTOR_OPTION = typer.Option(
+    "local", help="where the estimates run: local (this process), or ray (tasks on a Ray "
+    "cluster: a local instance on loopback unless --address names one); the table is the same"
+)  # fmt: skip
+ADDRESS_OPTION = typer.Option(
+    None, help="a Ray cluster's address (ray://HOST:10001 or HOST:6379) for --executor ray"
+)
+WORKERS_OPTION = typer.Option(
+    None, min=1, help="CPUs of the local Ray instance --executor ray starts (default: all)"
+)
+
+
+def _executor(name: str, address: str | None, workers: int | None = None):
+    """The executor the options name, or exit 2 naming what is wrong."""
+    from bench.executor import make_executor
+
+    if workers is not None and (name != "ray" or address):
+        _fail("--workers sizes the local Ray instance: it needs --executor ray and no --address")
+    try:
+        return make_executor(name, address, workers)
+    except ValueError as exc:
+        _fail(str(exc))
+
+
 ESTIMATION_METHODS = ("touch2insert", "touch2insert+retouch", "gt-height", "w/o-preprocess",
                       "feature-match")  # fmt: skip
 
@@ -127,6 +151,9 @@ def bench_estimation(
         "--sweep",
         help="instead: error against noise, illumination drift, press depth, hole off view",
     ),
+    executor: str = EXECUTOR_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    workers: int | None = WORKERS_OPTION,
 ) -> None:
     """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°),
     or over a seeded development pose set."""
@@ -155,7 +182,11 @@ def bench_estimation(
         if pose_set == "grid"
         else f"Estimation on development poses ({pose_set}, seed {seed}): {count} poses"
     )
-    table, results = estimation_table(datasets, method, model, precision, title, _bar)
+    with _executor(executor, address, workers) as runner:
+        table, results = estimation_table(datasets, method, model, precision, title, _bar,
+                                          runner)  # fmt: skip
+    if runner.name != "local":
+        table.notes.append(f"estimates run as {runner.name} tasks ({runner.cpus} CPUs)")
     if out_dir is not None:
         from bench.evaluation import add_reference_errors
 

@@ -1,0 +1,59 @@
+"""Executors: the estimation benchmark's table is the same run here or as Ray tasks (a local
+Ray instance with 2 CPUs on loopback), row for row and digit for digit but the timings."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.estimation_tasks import _chunks
+from bench.evaluation import estimation_table
+from bench.executor import LocalExecutor, make_executor
+from cell.geometry import SE2
+
+#: the columns that are measured wall time, not results
+TIME_COLUMNS = ("time median", "time p95")
+
+
+def _square(shared: int, item: int) -> int:
+    return shared * item * item
+
+
+def test_chunks_cover_every_pose_once_in_order():
+    for n, count in ((10, 3), (3, 8), (512, 8), (1, 1)):
+        chunks = _chunks(n, count)
+        assert [i for c in chunks for i in c] == list(range(n))
+        assert len(chunks) == min(n, count)
+        assert max(map(len, chunks)) - min(map(len, chunks)) <= 1
+
+
+def test_the_local_executor_returns_results_in_order_and_reports_each():
+    seen: list[int] = []
+    assert LocalExecutor().map(_square, 2, [3, 1, 2], seen.append) == [18, 2, 8]
+    assert seen == [0, 1, 2]
+
+
+def test_an_unknown_executor_or_an_address_without_ray_is_refused():
+    with pytest.raises(ValueError, match="no executor 'dask'"):
+        make_executor("dask")
+    with pytest.raises(ValueError, match="--address is for --executor ray"):
+        make_executor("local", "ray://10.0.0.1:10001")
+
+
+def _rows(table):
+    return [{k: v for k, v in row.items() if k not in TIME_COLUMNS} for row in table.rows]
+
+
+def test_the_estimation_table_on_ray_is_the_local_one(recipes):
+    from bench.datasets import touch_dataset
+
+    poses = [SE2(1.5, -2.0, 30.0), SE2(-3.0, 1.0, 200.0), SE2(0.5, 3.5, 95.0),
+             SE2(3.8, 3.8, 300.0), SE2(-1.0, -0.5, 10.0)]  # fmt: skip
+    datasets = [touch_dataset(recipes["usb_c"], poses, seed=21)]
+    methods = ["touch2insert", "touch2insert+retouch", "gt-height"]
+    local, _ = estimation_table(datasets, methods, ["cnn"], "float32", "t")
+    with make_executor("ray", num_cpus=2) as ray_executor:
+        assert ray_executor.cpus == 2
+        distributed, results = estimation_table(datasets, methods, ["cnn"], "float32", "t",
+                                                executor=ray_executor)  # fmt: skip
+    assert _rows(distributed) == _rows(local)
+    assert len(results[("touch2insert[cnn]", "usb_c")]) == len(poses)
