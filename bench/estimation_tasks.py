@@ -1,4 +1,4 @@
-"""The estimation benchmark's work as executor tasks (:mod:`bench.executor`).
+"""The estimation benchmark's work as executor tasks (:mod:`cell.executor`).
 
 Locally (no executor, or ``local``) each row is computed as it always was: one pass over the
 dataset in this process. Elsewhere, a single-touch method's poses are split into chunks,
@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from bench.executor import Executor, worker_cached
+from cell.executor import Executor, worker_cached
 
 #: chunks per worker CPU for a single-touch row (smaller chunks balance better, cost more)
 CHUNKS_PER_CPU = 4

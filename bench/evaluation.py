@@ -448,7 +448,7 @@ def estimation_table(
     gradient model, ``touch2insert+retouch`` as the cell runs it; also every row's errors by
     (method, connector). ``progress(label, total)`` is a context manager per dataset that
     yields a callable advancing it by one estimate. With an ``executor`` other than local
-    (:mod:`bench.executor`), the estimates run as its tasks (:mod:`bench.estimation_tasks`);
+    (:mod:`cell.executor`), the estimates run as its tasks (:mod:`bench.estimation_tasks`);
     the rows are the same."""
     from bench.estimation_tasks import retouch_errors, single_touch_errors
 

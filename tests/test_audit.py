@@ -206,8 +206,10 @@ def test_replay_failed_runs_with_another_estimator_prints_before_and_after(log_d
     proc = cli("replay", logs, "--failed", "--estimator", "oracle")
     assert proc.returncode == 0, proc.stderr
     name = failed.log.rsplit("/", 1)[1]
-    assert name in proc.stdout and proc.stdout.count(".mcap") == 1
-    assert "0.000 mm 0.00°" in proc.stdout  # the oracle's error after
+    table, changed = proc.stdout.split("changed decisions: ")
+    assert name in table and table.count(".mcap") == 1
+    assert "0.000 mm 0.00°" in table  # the oracle's error after
+    assert changed.startswith("1 of 1") and f"{name}: failed → success" in changed
 
 
 def _chromium() -> str | None:

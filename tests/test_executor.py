@@ -7,7 +7,7 @@ import pytest
 
 from bench.estimation_tasks import _chunks
 from bench.evaluation import estimation_table
-from bench.executor import LocalExecutor, make_executor
+from cell.executor import LocalExecutor, make_executor
 from cell.geometry import SE2
 
 #: the columns that are measured wall time, not results

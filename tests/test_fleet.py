@@ -1,11 +1,12 @@
 """The fleet index: each cycle's summary in its index line, exported incrementally to Parquet
-partitioned by cell and day, and asked with SQL (DuckDB) from the export or the folders."""
+partitioned by cell and month, and asked with SQL (DuckDB) from the export or the folders."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -152,3 +153,36 @@ def test_cell_logs_export_and_query_on_the_command_line(fleet_logs, tmp_path):
         ("cell-a", 2), ("cell-b", 1)]  # fmt: skip
     wrong = cli("query", "--log-dir", base / "logs", "--named", "nope")
     assert wrong.returncode != 0 and "no named query 'nope'" in wrong.stderr
+
+
+def test_the_fleet_benchmark_generates_signed_runs_and_measures_each_step(tmp_path):
+    from bench.fleet import bench_fleet, generate_fleet
+
+    generate_fleet(tmp_path / "gen", 60, 3, seed=5)
+    assert sorted(p.name for p in (tmp_path / "gen").iterdir()) == ["cell-00", "cell-01",
+                                                                    "cell-02"]  # fmt: skip
+    assert all(logindex.verify(tmp_path / "gen" / c, check_files=False) == []
+               for c in ("cell-00", "cell-01", "cell-02"))  # fmt: skip
+    table = bench_fleet(tmp_path / "bench", runs=300, cells=3, repeats=1, seed=5)
+    measures = [r["measure"] for r in table.rows]
+    assert measures[0].startswith("cell logs export (all runs")
+    assert measures[1] == "cell logs export (incremental: 3 new runs)"
+    assert sum(m.startswith("cell logs query --named") for m in measures) == len(fleet_sql.NAMED)
+    assert all(r["median_s"] > 0 for r in table.rows)
+    assert all(r["peak_rss_mb"] > 20 for r in table.rows if r["peak_rss_mb"] is not None)
+
+
+def test_a_fleet_replay_on_ray_gives_the_local_table_in_the_same_order(fleet_logs):
+    base, _, _ = fleet_logs
+
+    def replay(*extra):
+        proc = subprocess.run(
+            [sys.executable, "-m", "cell.cli", "replay", str(base / "logs"), "--estimator",
+             "oracle", "--json", *extra], cwd=ROOT, capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        return [json.loads(line) for line in proc.stdout.splitlines()]
+
+    local = replay()
+    assert [Path(r["log"]).parent.name for r in local] == ["cell-a", "cell-a", "cell-b"]
+    assert replay("--executor", "ray", "--workers", "2") == local

@@ -132,3 +132,27 @@ def main() -> None:
             highlight=False,
         )
         sys.exit(CRASH_EXIT)
+
+
+EXECUTOR_OPTION = typer.Option(
+    "local", help="where the work runs: local (this process), or ray (tasks on a Ray "
+    "cluster: a local instance on loopback unless --address names one); the results are the same"
+)  # fmt: skip
+ADDRESS_OPTION = typer.Option(
+    None, help="a Ray cluster's address (ray://HOST:10001 or HOST:6379) for --executor ray"
+)
+WORKERS_OPTION = typer.Option(
+    None, min=1, help="CPUs of the local Ray instance --executor ray starts (default: all)"
+)
+
+
+def _executor(name: str, address: str | None, workers: int | None = None):
+    """The executor the options name, or exit 2 naming what is wrong."""
+    from cell.executor import make_executor
+
+    if workers is not None and (name != "ray" or address):
+        _fail("--workers sizes the local Ray instance: it needs --executor ray and no --address")
+    try:
+        return make_executor(name, address, workers)
+    except ValueError as exc:
+        _fail(str(exc))

@@ -14,7 +14,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from cell.cli.app import (
+    ADDRESS_OPTION,
     CELL_HELP,
+    EXECUTOR_OPTION,
+    WORKERS_OPTION,
+    _executor,
     _fail,
     bench_app,
     err,
@@ -86,30 +90,6 @@ CONNECTOR_OPTION = typer.Option(
 RECIPE_OPTION = typer.Option(
     [], help="extra recipes to benchmark, files or names (repeatable)", show_default=False
 )
-
-EXECUTOR_OPTION = typer.Option(
-    "local", help="where the estimates run: local (this process), or ray (tasks on a Ray "
-    "cluster: a local instance on loopback unless --address names one); the table is the same"
-)  # fmt: skip
-ADDRESS_OPTION = typer.Option(
-    None, help="a Ray cluster's address (ray://HOST:10001 or HOST:6379) for --executor ray"
-)
-WORKERS_OPTION = typer.Option(
-    None, min=1, help="CPUs of the local Ray instance --executor ray starts (default: all)"
-)
-
-
-def _executor(name: str, address: str | None, workers: int | None = None):
-    """The executor the options name, or exit 2 naming what is wrong."""
-    from bench.executor import make_executor
-
-    if workers is not None and (name != "ray" or address):
-        _fail("--workers sizes the local Ray instance: it needs --executor ray and no --address")
-    try:
-        return make_executor(name, address, workers)
-    except ValueError as exc:
-        _fail(str(exc))
-
 
 ESTIMATION_METHODS = ("touch2insert", "touch2insert+retouch", "gt-height", "w/o-preprocess",
                       "feature-match")  # fmt: skip

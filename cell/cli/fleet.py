@@ -25,7 +25,7 @@ def logs_export(
     parquet: Path = typer.Option(..., "--parquet", help="the fleet export's folder"),
 ) -> None:
     """Write the log folders' runs (index line and summary) as Parquet partitioned by cell and
-    day; incremental: only index lines added since the last export are read."""
+    month; incremental: only index lines added since the last export are read."""
     from cell.logs.fleet import export
 
     try:

@@ -12,7 +12,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from cell.cli.app import (
+    ADDRESS_OPTION,
+    EXECUTOR_OPTION,
     LOG_DIR_OPTION,
+    WORKERS_OPTION,
+    _executor,
     _fail,
     app,
     err,
@@ -312,17 +316,24 @@ def _error_text(e: tuple[float, float] | None) -> str:
 
 @app.command()
 def replay(
-    paths: list[Path] = typer.Argument(..., help="run logs, or folders of them"),
+    paths: list[Path] = typer.Argument(
+        ..., help="run logs, folders of them, or a fleet's tree (every log folder under it)"
+    ),
     estimator: str | None = typer.Option(None, help="estimator plugin to replay with"),
     recipe: str | None = typer.Option(None, help="recipe (file or name) instead of the logged one"),
     cell: str | None = typer.Option(None, help="cell config (file or name) instead of the logged"),
     failed: bool = typer.Option(False, "--failed", help="in folders, only failed runs"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object per log"),
+    executor: str = EXECUTOR_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    workers: int | None = WORKERS_OPTION,
 ) -> None:
-    """Re-run estimation (and the simulated insertion) on logged frames; before/after table.
+    """Re-run estimation (and the simulated insertion) on logged frames; before/after table,
+    then the logs whose decision changed (outcome, or estimate against refusal). With
+    --executor ray each log is a task; the table is the same, in the same order.
 
     Exit 0 when every log replayed, 2 when any could not be read."""
-    from cell.logs.replay import logs_to_replay, replay_log
+    from cell.logs.replay import changed_decision, logs_to_replay, replay_or_refusal
     from cell.runner import resolve_cell, resolve_recipe
 
     missing = [p for p in paths if not p.exists()]
@@ -340,14 +351,16 @@ def replay(
               "outcome before", "outcome after",
               title=f"replay ({estimator or 'logged estimator'})")  # fmt: skip
     bad = 0
-
-    for f in files:
-        try:
-            r = replay_log(f, estimator, recipe_path, cell_path)
-        except CellError as exc:
+    with _executor(executor, address, workers) as runner:
+        replays = runner.map(replay_or_refusal, (estimator, recipe_path, cell_path), files)
+    changed = []
+    for f, (r, why) in zip(files, replays, strict=True):
+        if r is None:
             bad += 1
-            err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+            err.print(f"[bold red]error:[/] {escape(why)}", highlight=False)
             continue
+        if changed_decision(r):
+            changed.append(r)
         if json_out:
             print(json.dumps(r.as_dict(), default=str), flush=True)
             continue
@@ -365,4 +378,10 @@ def replay(
             err.print(f"{f.name}: {r.note}", highlight=False, markup=False)
     if not json_out and t.row_count:
         show(out, t)
+        out.print(f"changed decisions: {len(changed)} of {t.row_count}", highlight=False)
+        for r in changed:
+            out.print(f"  {escape(Path(r.file).name)}: {r.logged_outcome} → "
+                      f"{r.replayed_outcome or 'no outcome'}"
+                      f"{' (estimate refused)' if r.replayed is None else ''}",
+                      highlight=False)  # fmt: skip
     raise typer.Exit(2 if bad else 0)

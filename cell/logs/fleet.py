@@ -1,9 +1,10 @@
 """A fleet's index as Parquet: ``cell logs export --parquet DIR LOG_DIR...``.
 
 One row per logged cycle (:data:`COLUMNS`): the index line's fields, where its folder is, and
-the run's summary (:mod:`cell.logs.summary`). Rows are written partitioned by cell and day,
-``DIR/runs/cell=<cell>/day=<YYYY-MM-DD>/<folder>-<first seq>-<last seq>.parquet``, so a query
-over one cell or a week reads only those files.
+the run's summary (:mod:`cell.logs.summary`). Rows are written partitioned by cell and month,
+``DIR/runs/cell=<cell>/month=<YYYY-MM>/<folder>-<first seq>-<last seq>.parquet``, so a query
+over one cell or one month reads only those files (a month, not a day: a cell's day is a few
+thousand rows, too few for a file of its own; ``day`` is a column).
 
 The export is incremental: ``DIR/_manifest.json`` keeps, per log folder, the ``seq`` and
 ``hash`` of the last index line exported, and the next export reads only the lines after it.
@@ -31,9 +32,10 @@ from cell.logs.summary import summary_of_log
 
 MANIFEST = "_manifest.json"
 RUNS = "runs"
-#: the columns each Parquet file holds (``cell`` and ``day`` are its partition's, not in it)
+#: the columns each Parquet file holds (``cell`` and ``month`` are its partition's, not in it)
 INDEX_COLUMNS: dict[str, str] = {
     "run_id": "string",
+    "day": "string",  # the start's UTC date, YYYY-MM-DD
     "seq": "int64",
     "start": "timestamp",
     "end": "timestamp",
@@ -69,7 +71,7 @@ def folder_key(folder: Path) -> str:
 
 
 def row_of_entry(folder: Path, entry: dict[str, Any], pruned: bool = False) -> dict[str, Any]:
-    """One table row (with ``cell`` and ``day``) from an index line: its summary, or the log's
+    """One table row (with ``cell`` and ``month``) from an index line: its summary, or the log's
     when the line has none (an older line), or index fields only when the log is gone."""
     summary, source = entry.get("summary"), "index"
     if not isinstance(summary, dict):
@@ -89,6 +91,7 @@ def row_of_entry(folder: Path, entry: dict[str, Any], pruned: bool = False) -> d
     row.update({k: summary.get(k) for k in SUMMARY_FIELDS})
     row["cell"] = row["cell"] or folder.name  # a line that does not say: its folder's name
     row["day"] = (row["start"] or "0000-00-00")[:10]
+    row["month"] = row["day"][:7]
     return row
 
 
@@ -105,13 +108,14 @@ def rows_of_folder(folder: Path, after_seq: int = 0) -> list[dict[str, Any]]:
 
 
 def arrow_table(rows: list[dict[str, Any]]):
-    """The rows as a pyarrow table with the fleet schema (``cell`` and ``day`` included)."""
+    """The rows as a pyarrow table with the fleet schema (``cell`` and ``month`` included)."""
     import pyarrow as pa
 
     types = {"string": pa.string(), "int64": pa.int64(), "float64": pa.float64(),
              "bool": pa.bool_(), "timestamp": pa.timestamp("us", tz="UTC")}  # fmt: skip
     schema = pa.schema(
-        [("cell", pa.string()), ("day", pa.string())] + [(k, types[t]) for k, t in COLUMNS.items()]
+        [("cell", pa.string()), ("month", pa.string())]
+        + [(k, types[t]) for k, t in COLUMNS.items()]
     )
     columns = {name: [r.get(name) for r in rows] for name in schema.names}
     for name, kind in COLUMNS.items():
@@ -178,17 +182,17 @@ def _hash_of(entries: list[dict[str, Any]], seq: int) -> str:
 
 
 def _write(out: Path, key: str, rows: list[dict[str, Any]]) -> int:
-    """Write the rows, one file per (cell, day); returns the number of files."""
+    """Write the rows, one file per (cell, month); returns the number of files."""
     import pyarrow.parquet as pq
 
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((r["cell"], r["day"]), []).append(r)
-    for (cell, day), group in groups.items():
-        folder = out / RUNS / f"cell={_safe(cell)}" / f"day={day}"
+        groups.setdefault((r["cell"], r["month"]), []).append(r)
+    for (cell, month), group in groups.items():
+        folder = out / RUNS / f"cell={_safe(cell)}" / f"month={month}"
         folder.mkdir(parents=True, exist_ok=True)
         name = f"{key}-{group[0]['seq']:09d}-{group[-1]['seq']:09d}.parquet"
-        table = arrow_table(group).drop_columns(["cell", "day"])
+        table = arrow_table(group).drop_columns(["cell", "month"])
         tmp = folder / f".{name}.tmp"
         pq.write_table(table, tmp, compression="zstd")
         os.replace(tmp, folder / name)
@@ -202,7 +206,7 @@ def _safe(name: str) -> str:
 
 def _remove_files(out: Path, key: str, after_seq: int) -> None:
     """Remove the folder ``key``'s files holding rows past ``after_seq``."""
-    for path in (out / RUNS).glob(f"cell=*/day=*/{key}-*.parquet"):
+    for path in (out / RUNS).glob(f"cell=*/month=*/{key}-*.parquet"):
         last = int(path.stem.rsplit("-", 1)[1])
         if last > after_seq:
             path.unlink()

@@ -17,7 +17,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from cell import registry
 from cell.contracts import PluginContext, SimTruth, TactileFrame
-from cell.errors import LogError
+from cell.errors import CellError, LogError
 from cell.geometry import SE2, ee_target, pose_error
 from cell.logs import topics
 from cell.logs.read import RunLog, read_log
@@ -55,15 +55,38 @@ class ReplayResult:
         }
 
 
+def replay_or_refusal(settings: tuple, path: Path) -> tuple[ReplayResult | None, str]:
+    """One log's replay as an executor task (:mod:`cell.executor`): ``settings`` are
+    :func:`replay_log`'s estimator, recipe and cell; returns (the result, "") or (None, why
+    the log could not be replayed)."""
+    try:
+        return replay_log(path, *settings), ""
+    except CellError as exc:
+        return None, str(exc)
+
+
+def changed_decision(r: ReplayResult) -> bool:
+    """Whether the replay decided otherwise than the logged run: another outcome, or an
+    estimate where there was a refusal (or the other way round)."""
+    if r.replayed_outcome is not None and r.replayed_outcome != r.logged_outcome:
+        return True
+    return (r.logged is None) != (r.replayed is None)
+
+
 def logs_to_replay(paths: list[Path], failed_only: bool = False) -> list[Path]:
     """The log files ``paths`` name: files as given; a folder's indexed logs (only the failed
-    ones with ``failed_only``), or every ``.mcap`` in it when it has no index."""
+    ones with ``failed_only``), or every ``.mcap`` in it when it has no index; a folder with
+    neither (a fleet's tree) stands for every log folder under it, in path order."""
     from cell.logs import index as logindex
 
     files: list[Path] = []
     for p in map(Path, paths):
         if not p.is_dir():
             files.append(p)
+            continue
+        if not (p / logindex.INDEX_NAME).exists() and not any(p.glob("*.mcap")):
+            under = sorted(x.parent for x in p.rglob(logindex.INDEX_NAME))
+            files += logs_to_replay(under, failed_only) if under else []
             continue
         from cell.logs import pruned as ledger
 

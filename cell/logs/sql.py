@@ -1,7 +1,7 @@
 """SQL over logged cycles with DuckDB: ``cell logs query "SQL"``.
 
 The table is ``runs``, one row per cycle with the fleet export's columns
-(:data:`cell.logs.fleet.COLUMNS` plus ``cell`` and ``day``), read either from a fleet's
+(:data:`cell.logs.fleet.COLUMNS` plus ``cell`` and ``month``), read either from a fleet's
 Parquet export (``--parquet DIR``: DuckDB reads only the partitions a query needs) or from
 log folders directly (``--log-dir``: their indexes, read now). :data:`NAMED` are the
 questions asked often; ``cell logs query --named NAME`` runs one.
@@ -50,13 +50,13 @@ def connect(parquet: Path | None = None, log_dirs: list[Path] | None = None):
     con = duckdb.connect()
     if parquet is not None:
         files = parquet / fleet.RUNS
-        if not any(files.glob("cell=*/day=*/*.parquet")):
+        if not any(files.glob("cell=*/month=*/*.parquet")):
             raise LogError(f"{parquet}: no exported runs (cell logs export --parquet {parquet})")
-        pattern = str(files / "cell=*" / "day=*" / "*.parquet").replace("'", "''")
+        pattern = str(files / "cell=*" / "month=*" / "*.parquet").replace("'", "''")
         con.execute(
             "CREATE VIEW runs AS SELECT * FROM read_parquet("
             f"'{pattern}', hive_partitioning = true, union_by_name = true, "
-            "hive_types = {'cell': VARCHAR, 'day': VARCHAR})"
+            "hive_types = {'cell': VARCHAR, 'month': VARCHAR})"
         )
     else:
         rows = [r for folder in fleet.log_folders(log_dirs) for r in fleet.rows_of_folder(folder)]
