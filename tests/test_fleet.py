@@ -177,12 +177,16 @@ def test_a_fleet_replay_on_ray_gives_the_local_table_in_the_same_order(fleet_log
 
     def replay(*extra):
         proc = subprocess.run(
-            [sys.executable, "-m", "cell.cli", "replay", str(base / "logs"), "--estimator",
-             "oracle", "--json", *extra], cwd=ROOT, capture_output=True, text=True, timeout=600,
+            [sys.executable, "-m", "cell.cli", "replay", str(base / "logs"), "--json", *extra],
+            cwd=ROOT, capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         assert proc.returncode == 0, proc.stderr
-        return [json.loads(line) for line in proc.stdout.splitlines()]
+        rows = [json.loads(line) for line in proc.stdout.splitlines()]
+        for r in rows:
+            r["replayed"].pop("elapsed_s")  # wall time, the one field that differs
+        return rows
 
     local = replay()
     assert [Path(r["log"]).parent.name for r in local] == ["cell-a", "cell-a", "cell-b"]
+    assert all(r["identical"] for r in local)  # the logged estimator, replayed here
     assert replay("--executor", "ray", "--workers", "2") == local
