@@ -19,7 +19,6 @@ from cell.cli.app import (
 )
 from cell.cli.textout import show
 from cell.errors import RecipeError
-from cell.recipe import json_schemas, load_any
 
 
 @recipes_app.command("validate")
@@ -33,6 +32,7 @@ def recipes_validate(
 
     Exit 0 when every file is valid, 1 when any is not."""
     from cell.locate import locate
+    from cell.recipe import load_any
 
     results = []
     for name in paths:
@@ -73,6 +73,8 @@ def _locate_any(name: str, locate) -> Path:
 @recipes_app.command("schema")
 def recipes_schema() -> None:
     """Print the JSON Schemas of connector recipes and cell configs."""
+    from cell.recipe import json_schemas
+
     print(json.dumps(json_schemas(), indent=2))
 
 

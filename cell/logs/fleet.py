@@ -6,8 +6,9 @@ the run's summary (:mod:`cell.logs.summary`). Rows are written partitioned by ce
 over one cell or one month reads only those files (a month, not a day: a cell's day is a few
 thousand rows, too few for a file of its own; ``day`` is a column).
 
-The export is incremental: ``DIR/_manifest.json`` keeps, per log folder, the ``seq`` and
-``hash`` of the last index line exported, and the next export reads only the lines after it.
+The export is incremental: ``DIR/_manifest.json`` keeps, per log folder, the ``seq``,
+``hash`` and byte offset of the last index line exported, and the next export reads the
+index from that line on (checking it is still the one exported), so it reads only what is new.
 A folder whose index was rewritten since (``cell logs repair``: that line is gone or changed)
 is exported again from its first line, its earlier files removed. Files are written under a
 temporary name and renamed; the manifest is written last, so an export cut short leaves files
@@ -151,34 +152,61 @@ def export(log_roots: list[Path], out: Path) -> ExportReport:
     out.mkdir(parents=True, exist_ok=True)
     manifest = _read_manifest(out)
     report = ExportReport()
+    from cell.logs import pruned as ledger
+
     for folder in log_folders(log_roots):
         report.folders += 1
         key, state = folder_key(folder), manifest.get(str(folder))
-        entries = logindex.read(folder)
-        after = 0
-        if state is not None:
-            kept = any(e.get("seq") == state["seq"] and e["hash"] == state["hash"]
-                       for e in entries)  # fmt: skip
-            if kept:
-                after = int(state["seq"])
-            else:
-                report.re_exported.append(str(folder))
+        lines, rewritten = _lines_after(folder, state)
+        if rewritten:
+            report.re_exported.append(str(folder))
+        after = 0 if state is None or rewritten else int(state["seq"])
         _remove_files(out, key, after)  # an earlier export cut short, or a rewritten index
-        rows = rows_of_folder(folder, after)
-        if not rows:
+        if not lines:
             continue
+        gone = ledger.read(folder)
+        rows = [row_of_entry(folder, e, e["file"] in gone) for _, e in lines]
         report.rows += len(rows)
         report.from_logs += sum(r["summary_from"] == "log" for r in rows)
         report.files += _write(out, key, rows)
-        last = rows[-1]
-        manifest[str(folder)] = {"seq": last["seq"], "hash": _hash_of(entries, last["seq"])}
+        at, last = lines[-1]
+        manifest[str(folder)] = {"seq": last["seq"], "hash": last["hash"], "line_at": at}
         _write_manifest(out, manifest)
     report.seconds = time.perf_counter() - t0
     return report
 
 
-def _hash_of(entries: list[dict[str, Any]], seq: int) -> str:
-    return next(e["hash"] for e in entries if e.get("seq") == seq)
+def _index_lines(folder: Path, start: int = 0) -> list[tuple[int, dict[str, Any]]]:
+    """(byte offset, entry) of each well-formed index line from byte ``start`` on."""
+    out, pos = [], start
+    with open(folder / logindex.INDEX_NAME, "rb") as f:
+        f.seek(start)
+        for raw in f:
+            entry, _ = logindex.damage(raw)
+            if entry is not None:
+                out.append((pos, entry))
+            pos += len(raw)
+    return out
+
+
+def _lines_after(folder: Path, state: dict[str, Any] | None) -> tuple[list, bool]:
+    """The index lines after the one ``state`` exported last, and whether the index was
+    rewritten since (that line is gone: every line is returned). Reads from the line's
+    offset when it is still there, else the whole index."""
+
+    def same(entry: dict[str, Any]) -> bool:
+        return entry.get("seq") == state["seq"] and entry.get("hash") == state["hash"]
+
+    if state is not None and isinstance(state.get("line_at"), int):
+        lines = _index_lines(folder, state["line_at"])
+        if lines and lines[0][0] == state["line_at"] and same(lines[0][1]):
+            return lines[1:], False
+    lines = _index_lines(folder)
+    if state is None:
+        return lines, False
+    if any(same(e) for _, e in lines):
+        return [(at, e) for at, e in lines if int(e.get("seq", 0)) > state["seq"]], False
+    return lines, True
 
 
 def _write(out: Path, key: str, rows: list[dict[str, Any]]) -> int:
