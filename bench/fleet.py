@@ -2,7 +2,7 @@
 
 Generates ``runs`` synthetic, signed index lines with summaries across ``cells`` log folders
 (seeded: recipes, outcomes, failure kinds, confidences, cycle times spread over 60 days),
-then measures, each command in a fresh process (wall time and peak RSS from ``wait4``):
+then measures, each command in a fresh process (wall time and its peak RSS, VmHWM):
 
 - ``cell logs export`` of every folder (a first, full export);
 - the incremental export after 1 % more runs were appended;
@@ -81,24 +81,44 @@ def generate_fleet(root: Path, runs: int, cells: int, seed: int, first: int = 0)
         logindex.append_many(root / f"cell-{c:02d}", entries)
 
 
+#: runs ``python -m cell.cli ...`` and, at exit, writes the process's peak RSS (VmHWM: its
+#: own, not the parent's high-water mark a forked child inherits in ``ru_maxrss``)
+_PEAK_WRAPPER = """
+import atexit, os, runpy, sys
+def _peak():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            open(os.environ["T2I_PEAK_FILE"], "w").write(line.split()[1])
+atexit.register(_peak)
+sys.argv = ["cell", *sys.argv[1:]]
+runpy.run_module("cell.cli", run_name="__main__")
+"""
+
+
 def _measured(args: list[str]) -> tuple[float, float]:
-    """(wall s, peak RSS MB) of one fresh process running ``args`` (its output discarded)."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    errors = proc.stderr.read().decode() if proc.stderr else ""
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(args)} exited {proc.returncode}: {errors[-1500:]}")
-    return wall, usage.ru_maxrss / 1024
+    """(wall s, peak RSS MB) of one fresh process running ``cell`` with ``args`` (its output
+    discarded)."""
+    import tempfile
+
+    with tempfile.NamedTemporaryFile(suffix=".peak") as peak:
+        env = {**os.environ, "T2I_PEAK_FILE": peak.name}
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-c", _PEAK_WRAPPER, *args],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise RuntimeError(f"cell {' '.join(args)} exited {proc.returncode}: "
+                               f"{proc.stderr[-1500:]}")  # fmt: skip
+        return wall, int(Path(peak.name).read_text() or 0) / 1024
 
 
 def bench_fleet(root: Path, runs: int, cells: int, repeats: int, seed: int) -> Table:
     """Run the benchmark (module doc) in the scratch folder ``root``."""
     from cell.logs import sql as fleet_sql
 
-    cli = [sys.executable, "-m", "cell.cli", "logs"]
+    cli = ["logs"]
     logs, export = root / "logs", root / "export"
     t0 = time.perf_counter()
     generate_fleet(logs, runs, cells, seed)
@@ -134,7 +154,7 @@ def bench_fleet(root: Path, runs: int, cells: int, repeats: int, seed: int) -> T
                  "peak_rss_mb": max(r for _, r in ls)})  # fmt: skip
     notes = [
         f"{runs} generated runs (+{more}) across {cells} cells, seed {seed}, generated and "
-        f"signed in {generated_s:.1f} s; fresh processes, wall time and peak RSS (wait4)",
+        f"signed in {generated_s:.1f} s; fresh processes, wall time and peak RSS (VmHWM)",
         f"queries: median and max of {repeats}; `cell logs ls` does not group: the sum is "
         "only the reading",
     ]
