@@ -59,6 +59,8 @@ BAD = {
     "logs layout": (["--out", "/nonexistent-dir/layout.json"], 2),
     "logs repair": (["missing.mcap.part"], 2),
     "logs prune": (["--log-dir", "/nonexistent-dir", "--max-age-days", "1"], 2),
+    "logs export": (["/nonexistent-dir", "--parquet", "/nonexistent-dir/x"], 2),
+    "logs query": (["SELECT 1", "--parquet", "/nonexistent-dir"], 2),
     "serve": (["--cell", "no_such_cell"], 2),
     "report shift": (["--state-dir", "/nonexistent-dir"], 2),
     "users add": (
@@ -171,6 +173,8 @@ def _json_args(name: str, folder: Path) -> list[str] | None:
                             "--log-dir", str(folder / "bench-logs")],
         "bench faults": ["--fault", "estimator exception", "--state", "estimate"],
         "logs ls": ["--log-dir", str(logs)],
+        "logs query": ["--log-dir", str(logs), "--named", "cycle-time-trend"],
+        "bench logs": ["--runs", "20", "--cells", "2", "--repeats", "1"],
         "logs stats": ["--log-dir", str(logs)],
         "logs verify": ["--log-dir", str(logs)],
         "logs prune": ["--log-dir", str(logs), "--max-age-days", "3650", "--dry-run"],

@@ -148,13 +148,17 @@ class ExportReport:
 
 def export(log_roots: list[Path], out: Path) -> ExportReport:
     """Export the log folders at or under ``log_roots`` into ``out`` (module doc)."""
+    from cell.logs import pruned as ledger
+
     t0 = time.perf_counter()
+    folders = log_folders(log_roots)
+    if not folders:
+        named = ", ".join(map(str, log_roots))
+        raise LogError(f"{named}: no log folder (one with {logindex.INDEX_NAME}) at or under it")
     out.mkdir(parents=True, exist_ok=True)
     manifest = _read_manifest(out)
     report = ExportReport()
-    from cell.logs import pruned as ledger
-
-    for folder in log_folders(log_roots):
+    for folder in folders:
         report.folders += 1
         key, state = folder_key(folder), manifest.get(str(folder))
         lines, rewritten = _lines_after(folder, state)
