@@ -57,3 +57,23 @@ def test_the_estimation_table_on_ray_is_the_local_one(recipes):
                                                 executor=ray_executor)  # fmt: skip
     assert _rows(distributed) == _rows(local)
     assert len(results[("touch2insert[cnn]", "usb_c")]) == len(poses)
+
+
+def test_calibration_presses_rendered_on_ray_are_the_local_ones():
+    import numpy as np
+
+    from plugins.estimator.calibration import sphere_presses
+    from plugins.estimator.primitives import primitive_presses
+
+    spheres, bg = sphere_presses(3, seed=4)
+    shapes, shapes_bg = primitive_presses(3, seed=4)
+    with make_executor("ray", num_cpus=2) as ray_executor:
+        ray_spheres, ray_bg = sphere_presses(3, seed=4, executor=ray_executor)
+        ray_shapes, _ = primitive_presses(3, seed=4, executor=ray_executor)
+    assert np.array_equal(bg, ray_bg)
+    for a, b in zip(spheres, ray_spheres, strict=True):
+        assert np.array_equal(a.image, b.image) and a.true_center_px == b.true_center_px
+        assert np.array_equal(a.gx, b.gx)
+    for a, b in zip(shapes, ray_shapes, strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(shapes[0][0], shapes_bg)  # a press, not the background

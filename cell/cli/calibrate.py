@@ -7,6 +7,10 @@ from pathlib import Path
 import typer
 
 from cell.cli.app import (
+    ADDRESS_OPTION,
+    EXECUTOR_OPTION,
+    WORKERS_OPTION,
+    _executor,
     _fail,
     app,
     out,
@@ -14,11 +18,15 @@ from cell.cli.app import (
 )
 
 
-def _render_progress(label: str, total: int, render):
-    """Run ``render(progress_callback)`` under a progress bar on stderr."""
-    with progress_bar(label) as progress:
-        task = progress.add_task("render", total=total)
-        return render(lambda i: progress.update(task, completed=i))
+def _render_progress(runner, label: str, total: int, render):
+    """Run ``render(progress_callback)`` under a progress bar on stderr, then close the
+    executor ``runner`` the renders ran on."""
+    try:
+        with progress_bar(label) as progress:
+            task = progress.add_task("render", total=total)
+            return render(lambda i: progress.update(task, completed=i))
+    finally:
+        runner.close()
 
 
 @app.command()
@@ -41,24 +49,33 @@ def calibrate(
     output: Path | None = typer.Option(
         None, "--out", "--output", help="weights file (default: the shipped one)"
     ),
+    executor: str = EXECUTOR_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    workers: int | None = WORKERS_OPTION,
 ) -> None:
     """Retrain a gradient model from scratch on simulated presses (never on connectors).
 
     lut and mlp: 4 mm sphere presses labelled from the rig's annotation, as a real sensor is
     calibrated. cnn: generic primitives (spheres, punches, boxes, ridges, plates with
     openings, bumps) labelled with the rendered gel gradients, as the paper trains it.
+    With --executor ray the presses are rendered as Ray tasks (the same presses); training
+    runs here.
     """
     from plugins.estimator import calibration
     from plugins.estimator.gradient_models import MODELS, WEIGHTS_DIR
 
     if model not in MODELS:
         _fail(f"unknown gradient model {model!r}; known: {sorted(MODELS)}")
+    runner = _executor(executor, address, workers)  # closed once the presses are rendered
     if model == "cnn":
         from plugins.estimator.primitives import primitive_presses
 
         n = frames or 280
         presses, background = _render_progress(
-            "rendering primitives", n, lambda cb: primitive_presses(n, seed, progress=cb)
+            runner,
+            "rendering primitives",
+            n,
+            lambda cb: primitive_presses(n, seed, progress=cb, executor=runner),
         )
         trained, mae = calibration.train_cnn(
             presses, background, seed, steps, log=out.print, height_weight=height_weight
@@ -66,7 +83,10 @@ def calibrate(
     else:
         n = frames or 50
         data, background = _render_progress(
-            "rendering presses", n, lambda cb: calibration.sphere_presses(n, seed, progress=cb)
+            runner,
+            "rendering presses",
+            n,
+            lambda cb: calibration.sphere_presses(n, seed, progress=cb, executor=runner),
         )
         out.print(
             "OpenCV contact-circle detection vs. annotation: median "

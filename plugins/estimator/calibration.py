@@ -27,7 +27,13 @@ from plugins.estimator.gradient_models import (
     mlp_features,
 )
 from plugins.sensor.noise import NoiseModel
-from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX, no_contact_image, render
+from plugins.sensor.taxim_sensor import (
+    HEIGHT_PX,
+    MM_PER_PIXEL,
+    WIDTH_PX,
+    no_contact_image,
+    render_many,
+)
 
 SPHERE_DIAMETER_MM = 4.0
 
@@ -118,22 +124,24 @@ def sphere_presses(
     seed: int,
     noise: NoiseModel | None = None,
     progress: Callable[[int], None] | None = None,
+    executor=None,
 ) -> tuple[list[CalibrationFrame], np.ndarray]:
-    """Render and label ``count`` seeded sphere presses; returns frames and the background."""
+    """Render and label ``count`` seeded sphere presses; returns frames and the background.
+    The renders run on ``executor`` (:mod:`cell.executor`) when given; positions, depths and
+    noise are drawn here in the same order, so the frames are the same either way."""
     rng = np.random.default_rng([seed, 7])
     noise = noise or NoiseModel(1.0, 0.01, 0.01, np.random.default_rng([seed, 8]))
     background_clean = no_contact_image()
     background = noise.apply(background_clean)
-    frames = []
     margin = 40
-    for i in range(count):
+    plan = []
+    for _ in range(count):
         center = (rng.uniform(margin, WIDTH_PX - margin), rng.uniform(margin, HEIGHT_PX - margin))
-        depth = rng.uniform(0.3, 1.2)
-        hm = sphere_height_map(center, SPHERE_DIAMETER_MM / 2)
-        image, _, _ = render(hm.astype(np.float32), depth)
-        frames.append(label_frame(noise.apply(image), background, center, depth))
-        if progress:
-            progress(i + 1)
+        plan.append((center, rng.uniform(0.3, 1.2)))
+    jobs = [(sphere_height_map(c, SPHERE_DIAMETER_MM / 2).astype(np.float32), d) for c, d in plan]
+    rendered = render_many(jobs, executor, progress)
+    frames = [label_frame(noise.apply(image), background, center, depth)
+              for (image, _), (center, depth) in zip(rendered, plan, strict=True)]  # fmt: skip
     return frames, background
 
 

@@ -124,25 +124,26 @@ def primitive_presses(
     count: int,
     seed: int,
     progress: Callable[[int], None] | None = None,
+    executor=None,
 ) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray]:
-    """``count`` seeded presses (kinds in turn), rendered and noised like the sensor.
+    """``count`` seeded presses (kinds in turn), rendered and noised like the sensor; the
+    renders run on ``executor`` (:mod:`cell.executor`) when given, the same presses.
 
     Returns ``[(image uint8 (H, W, 3), gx, gy)]`` with gradients in px/px, and the (noisy)
     no-contact background.
     """
     from plugins.sensor.noise import NoiseModel
-    from plugins.sensor.taxim_sensor import gradients, no_contact_image, render
+    from plugins.sensor.taxim_sensor import gradients, no_contact_image, render_many
 
     rng = np.random.default_rng([seed, 31])
     noise = NoiseModel(1.0, 0.01, 0.01, np.random.default_rng([seed, 32]))
     background = noise.apply(no_contact_image())
+    jobs = []
+    for i in range(count):  # every draw in the order it always was: shapes, then the depth
+        hm = primitive_height_map(KINDS[i % len(KINDS)], rng)
+        jobs.append((hm, float(rng.uniform(0.3, 1.2))))
     out = []
-    for i in range(count):
-        kind = KINDS[i % len(KINDS)]
-        hm = primitive_height_map(kind, rng)
-        image, gel, _ = render(hm, float(rng.uniform(0.3, 1.2)))
+    for image, gel in render_many(jobs, executor, progress):
         gx, gy = gradients(gel, MM_PER_PIXEL)
         out.append((noise.apply(image), gx.astype(np.float32), gy.astype(np.float32)))
-        if progress:
-            progress(i + 1)
     return out, background

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +89,36 @@ def render(height_map_mm: np.ndarray, press_depth_mm: float, mm_per_pixel: float
     gel_height = -np.asarray(deformed, dtype=np.float64)
     image = np.clip(np.asarray(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return image, gel_height, np.asarray(mask)
+
+
+def _render_task(_shared: None, job: tuple[np.ndarray, float]) -> tuple[np.ndarray, np.ndarray]:
+    image, gel, _ = render(*job)
+    return image, gel
+
+
+def render_many(
+    jobs: list[tuple[np.ndarray, float]],
+    executor=None,
+    progress: Callable[[int], None] | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Render presses ``(height map mm, press depth mm)`` in order: ``(image, gel height)``
+    each, here one after another, or as tasks of ``executor`` (:mod:`cell.executor`; the
+    renders are the same); ``progress(n)`` is told how many are done."""
+    if executor is None or executor.name == "local":
+        out = []
+        for i, job in enumerate(jobs):
+            out.append(_render_task(None, job))
+            if progress:
+                progress(i + 1)
+        return out
+    finished = [0]
+
+    def done(_i: int) -> None:
+        finished[0] += 1
+        if progress:
+            progress(finished[0])
+
+    return executor.map(_render_task, None, jobs, done)
 
 
 def no_contact_image(height: int = HEIGHT_PX, width: int = WIDTH_PX) -> np.ndarray:
