@@ -37,9 +37,9 @@ def single_touch_errors(
 
     if _local(executor):
         return estimation_errors(ds, fn, ds.recipe.symmetry, advance)
-    chunks = _chunks(len(ds.poses), _cpus(executor) * CHUNKS_PER_CPU)
-    parts = executor.map(_single_touch_task, (ds, name, *settings), chunks,
-                         lambda i: [advance() for _ in chunks[i]])  # fmt: skip
+    pieces = chunks(len(ds.poses), _cpus(executor) * CHUNKS_PER_CPU)
+    parts = executor.map(_single_touch_task, (ds, name, *settings), pieces,
+                         lambda i: [advance() for _ in pieces[i]])  # fmt: skip
     return [e for part in parts for e in part]
 
 
@@ -75,7 +75,7 @@ def _cpus(executor: Any) -> int:
     return max(1, int(getattr(executor, "cpus", 1)))
 
 
-def _chunks(n: int, count: int) -> list[list[int]]:
+def chunks(n: int, count: int) -> list[list[int]]:
     """``range(n)`` cut into at most ``count`` consecutive chunks of near-equal size."""
     count = max(1, min(count, n))
     size, extra = divmod(n, count)

@@ -591,25 +591,21 @@ def insertion_table(
     seed: int,
     log_dir: Path,
     progress: Callable[[], None] | None = None,
+    executor=None,
 ) -> Table:
-    """Success rate and failure causes over ``cycles`` seeded cycles per connector."""
+    """Success rate and failure causes over ``cycles`` seeded cycles per connector; with an
+    ``executor`` other than local, the cycles run as its tasks (:mod:`bench.insertion_tasks`)."""
+    from bench.insertion_tasks import insertion_results
     from cell.failures import cause_category
-    from cell.runner import Runner
+    from cell.recipe import load_recipe
 
     cols = ["connector", "estimator", "cycles", "success", "rate %", "aborted", "jammed"]
     cols += ["other", "failure causes", "median estimate s", "paper (real robot)"]
     table = Table("Insertion (paper Table II): simulated cell, real-robot protocol", cols)
     for path in recipe_paths:
         for name in estimators:
-            runner = Runner(path, cell_path, seed=seed, estimator=name, log_dir=log_dir)
-            try:
-                results = []
-                for i in range(cycles):
-                    results.append(runner.run_cycle(i))
-                    if progress:
-                        progress()
-            finally:
-                runner.close()
+            results = insertion_results(executor, (path, cell_path, seed, name, log_dir), cycles,
+                                        progress)  # fmt: skip
             causes: dict[str, int] = {}
             for r in results:
                 if r.outcome != "success":
@@ -620,11 +616,12 @@ def insertion_table(
             aborted = sum(r.failed_state == "estimate" for r in failed)
             jammed = sum(r.failed_state == "stiffness_insert" for r in failed)
             est_t = [r.estimate_s for r in results if r.estimate_s is not None]
-            paper = PAPER_INSERTION.get(runner.recipe.name)
-            label = f"{name} (ORACLE)" if runner.estimator.is_oracle else name
+            recipe_name = load_recipe(path).name
+            paper = PAPER_INSERTION.get(recipe_name)
+            label = f"{name} (ORACLE)" if results and results[0].oracle else name
             table.rows.append(
                 {
-                    "connector": runner.recipe.name,
+                    "connector": recipe_name,
                     "estimator": label,
                     "cycles": cycles,
                     "success": ok,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from bench.estimation_tasks import _chunks
+from bench.estimation_tasks import chunks
 from bench.evaluation import estimation_table
 from cell.executor import LocalExecutor, make_executor
 from cell.geometry import SE2
@@ -20,10 +20,10 @@ def _square(shared: int, item: int) -> int:
 
 def test_chunks_cover_every_pose_once_in_order():
     for n, count in ((10, 3), (3, 8), (512, 8), (1, 1)):
-        chunks = _chunks(n, count)
-        assert [i for c in chunks for i in c] == list(range(n))
-        assert len(chunks) == min(n, count)
-        assert max(map(len, chunks)) - min(map(len, chunks)) <= 1
+        parts = chunks(n, count)
+        assert [i for c in parts for i in c] == list(range(n))
+        assert len(parts) == min(n, count)
+        assert max(map(len, parts)) - min(map(len, parts)) <= 1
 
 
 def test_the_local_executor_returns_results_in_order_and_reports_each():
@@ -77,3 +77,18 @@ def test_calibration_presses_rendered_on_ray_are_the_local_ones():
     for a, b in zip(shapes, ray_shapes, strict=True):
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     assert not np.array_equal(shapes[0][0], shapes_bg)  # a press, not the background
+
+
+def test_the_insertion_table_on_ray_is_the_local_one(tmp_path):
+    from bench.evaluation import insertion_table
+    from tests.conftest import CONNECTORS, SIM_CELL
+
+    def table(executor=None):
+        rows = insertion_table([CONNECTORS / "audio_jack.yaml"], SIM_CELL, ["touch2insert"], 4,
+                               3, tmp_path / "logs", executor=executor).rows  # fmt: skip
+        return [{k: v for k, v in r.items() if k != "median estimate s"} for r in rows]
+
+    local = table()
+    with make_executor("ray", num_cpus=2) as ray_executor:
+        assert table(ray_executor) == local
+    assert local[0]["cycles"] == 4

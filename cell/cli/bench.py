@@ -259,8 +259,12 @@ def bench_insertion(
     log_dir: Path = typer.Option(Path("logs/bench-insertion"), help="where the run logs go"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+    executor: str = EXECUTOR_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    workers: int | None = WORKERS_OPTION,
 ) -> None:
-    """Paper Table II: insertion success and failure causes on the simulated cell."""
+    """Paper Table II: insertion success and failure causes on the simulated cell (with
+    --executor ray, the cycles as Ray tasks: the same table)."""
     from bench.evaluation import insertion_table
 
     paths, _ = _bench_recipes(connector, recipe)
@@ -268,9 +272,9 @@ def bench_insertion(
     with progress_bar("insertion") as progress:
         task = progress.add_task("cycles", total=total)
         try:
-            table = insertion_table(
-                paths, cell, estimator, cycles, seed, log_dir, lambda: progress.advance(task)
-            )
+            with _executor(executor, address, workers) as runner:
+                table = insertion_table(paths, cell, estimator, cycles, seed, log_dir,
+                                        lambda: progress.advance(task), runner)  # fmt: skip
         except CellError as exc:
             _fail(str(exc))
     _bench_report(table, out_dir, "insertion", json_out, {"seed": seed, "cycles": cycles})
