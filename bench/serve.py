@@ -198,6 +198,39 @@ def _serve_job(folder: Path, tag: str, recipe: str, parts: int, rounds: int, see
     return driven, parts_per_minute(logs)
 
 
+def _rows(driven: dict, served_n: int, served: list[float], run_n: int, run_ppm: float,
+          paged: list[float] | None, costs: list[float]) -> list[dict[str, Any]]:  # fmt: skip
+    """The table's rows: latency, parts per minute (served, run, with the page), memory."""
+    served_ppm = statistics.median(served)
+    lat = driven["latencies_s"]
+    rows: list[dict[str, Any]] = [
+        {"measure": "command → state (OPC UA, notified)", "n": len(lat),
+         "median": statistics.median(lat) * 1e3, "p95": _percentile(lat, 0.95) * 1e3,
+         "unit": "ms"},
+        {"measure": "parts per minute, cell serve", "n": served_n * len(served),
+         "median": served_ppm, "p95": None, "unit": "parts/min"},
+        {"measure": "parts per minute, cell run", "n": run_n, "median": run_ppm, "p95": None,
+         "unit": "parts/min"},
+        {"measure": "serving overhead", "n": served_n,
+         "median": 100.0 * (run_ppm - served_ppm) / run_ppm, "p95": None, "unit": "%"},
+    ]  # fmt: skip
+    if paged is not None:
+        rows += [
+            {"measure": "parts per minute, cell serve with the page open",
+             "n": served_n * len(paged), "median": statistics.median(paged), "p95": None,
+             "unit": "parts/min"},
+            {"measure": "the open page's cost against cell serve (per pair)", "n": len(costs),
+             "median": statistics.median(costs), "p95": max(costs), "unit": "%"},
+        ]  # fmt: skip
+    rows += [
+        {"measure": "RSS of cell serve after part 1", "n": 1, "median": driven["rss_first_mb"],
+         "p95": None, "unit": "MB"},
+        {"measure": f"RSS of cell serve after part {served_n}", "n": 1,
+         "median": driven["rss_end_mb"], "p95": None, "unit": "MB"},
+    ]  # fmt: skip
+    return rows
+
+
 def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: int = 0,
                 cell: str = "sim", page: bool = True, repeats: int = 3) -> Table:  # fmt: skip
     """Run the benchmark (module doc); one table row per measurement."""
@@ -220,7 +253,6 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
                                        f"produced of {paged_n}")  # fmt: skip
                 paged.append(paged_ppm)
                 costs.append(100.0 * (ppm - paged_ppm) / ppm)
-        served_ppm = statistics.median(served)
         run_logs = folder / "run-logs"
         subprocess.run(
             [sys.executable, "-m", "cell.cli", "run", recipe, "--cell", cell, "--cycles",
@@ -228,32 +260,7 @@ def bench_serve(recipe: str = "usb_c", parts: int = 50, rounds: int = 20, seed: 
             check=False, capture_output=True,
         )  # fmt: skip
         run_n, run_ppm = parts_per_minute(run_logs)
-    lat = driven["latencies_s"]
-    rows: list[dict[str, Any]] = [
-        {"measure": "command → state (OPC UA, notified)", "n": len(lat),
-         "median": statistics.median(lat) * 1e3, "p95": _percentile(lat, 0.95) * 1e3,
-         "unit": "ms"},
-        {"measure": "parts per minute, cell serve", "n": served_n * len(served),
-         "median": served_ppm, "p95": None, "unit": "parts/min"},
-        {"measure": "parts per minute, cell run", "n": run_n, "median": run_ppm, "p95": None,
-         "unit": "parts/min"},
-        {"measure": "serving overhead", "n": served_n,
-         "median": 100.0 * (run_ppm - served_ppm) / run_ppm, "p95": None, "unit": "%"},
-    ]  # fmt: skip
-    if page:
-        rows += [
-            {"measure": "parts per minute, cell serve with the page open",
-             "n": paged_n * len(paged), "median": statistics.median(paged), "p95": None,
-             "unit": "parts/min"},
-            {"measure": "the open page's cost against cell serve (per pair)", "n": len(costs),
-             "median": statistics.median(costs), "p95": max(costs), "unit": "%"},
-        ]  # fmt: skip
-    rows += [
-        {"measure": "RSS of cell serve after part 1", "n": 1, "median": driven["rss_first_mb"],
-         "p95": None, "unit": "MB"},
-        {"measure": f"RSS of cell serve after part {served_n}", "n": 1,
-         "median": driven["rss_end_mb"], "p95": None, "unit": "MB"},
-    ]  # fmt: skip
+    rows = _rows(driven, served_n, served, run_n, run_ppm, paged if page else None, costs)
     notes = [
         f"recipe {recipe}, seed {seed}, cell {cell}; {rounds} rounds of Reset, Abort, Clear",
         "parts per minute from the first log's start to the last log's end (start-up excluded)",

@@ -206,21 +206,7 @@ class Runner:
         self.last_record = record
         elapsed = time.perf_counter() - t0
         est = record.estimate
-        truth = error = None
-        if (
-            record.peg is not None
-            and record.hole is not None
-            and record.peg.truth
-            and record.hole.truth
-        ):
-            T_true = record.hole.truth.T_s_part @ record.peg.truth.T_s_part.inverse()
-        else:  # SIMULATION TRUTH the environment keeps (a loopback's tactile feed), or None
-            T_true = self.environment.true_T_sp_sh()
-        if T_true is not None:
-            truth = T_true.as_dict()
-            if est is not None:
-                et, er = pose_error(est.T_sp_sh, T_true, self.recipe.symmetry)
-                error = {"trans_mm": et, "rot_deg": er}
+        truth, error = self._truth_and_error(record)
         summary = summary_of_cycle(
             cell=self.cell.name, seed=self.seed, cycle=cycle, estimator=self.cell.estimator.plugin,
             software=f"touch2insert {__version__}", record=record, error=error, cycle_s=elapsed,
@@ -243,6 +229,22 @@ class Runner:
             bool(getattr(self.estimator, "is_oracle", False)),
             str(record.failure_kind or ""),
         )
+
+    def _truth_and_error(self, record) -> tuple[dict | None, dict[str, float] | None]:
+        """SIMULATION TRUTH of a cycle (the rendered frames', else what the environment keeps,
+        as a loopback's tactile feed), and the estimate's error against it; None, None on a
+        real cell."""
+        peg, hole = record.peg, record.hole
+        if peg is not None and hole is not None and peg.truth and hole.truth:
+            T_true = hole.truth.T_s_part @ peg.truth.T_s_part.inverse()
+        else:
+            T_true = self.environment.true_T_sp_sh()
+        if T_true is None:
+            return None, None
+        if record.estimate is None:
+            return T_true.as_dict(), None
+        et, er = pose_error(record.estimate.T_sp_sh, T_true, self.recipe.symmetry)
+        return T_true.as_dict(), {"trans_mm": et, "rot_deg": er}
 
     def _index(self, path: Path, run_id: str, started: datetime, record,
                summary: dict[str, Any]) -> None:  # fmt: skip
