@@ -96,16 +96,12 @@ def row_of_entry(folder: Path, entry: dict[str, Any], pruned: bool = False) -> d
     return row
 
 
-def rows_of_folder(folder: Path, after_seq: int = 0) -> list[dict[str, Any]]:
-    """The rows of a folder's index lines after ``after_seq``, in index order."""
+def rows_of_folder(folder: Path) -> list[dict[str, Any]]:
+    """The rows of a folder's index lines, in index order."""
     from cell.logs import pruned as ledger
 
     gone = ledger.read(folder)
-    return [
-        row_of_entry(folder, e, e["file"] in gone)
-        for e in logindex.read(folder)
-        if int(e.get("seq", 0)) > after_seq
-    ]
+    return [row_of_entry(folder, e, e["file"] in gone) for e in logindex.read(folder)]
 
 
 def arrow_table(rows: list[dict[str, Any]]):

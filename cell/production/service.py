@@ -34,7 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from cell.contracts import down_devices
+from cell.contracts import down, down_devices
 from cell.errors import CellError
 from cell.estop import EStop
 from cell.failures import FailureKind
@@ -197,7 +197,7 @@ class ProductionService:
             "mode": self.machine.mode.name.title(),
             "mode_number": int(self.machine.mode),
             "allowed": [c.name.title() for c in allowed(state)],
-            "execute_state": self.cycle_state if state is State.EXECUTE else "",
+            "execute_state": self.execute_state(),
             "stop_reason": self.stop_reason,
             "aborts": self.aborts,
             "last_command": self.last_command,
@@ -206,6 +206,10 @@ class ProductionService:
             "counters": self.store.counters(),
             "devices": self.devices,
         }
+
+    def execute_state(self) -> str:
+        """The cycle's state within Execute ("" in any other PackML state)."""
+        return self.cycle_state if self.machine.current is State.EXECUTE else ""
 
     def close(self) -> None:
         """Stop the worker (a running cycle is e-stopped and secured) and close the cell."""
@@ -329,9 +333,8 @@ class ProductionService:
             runner = Runner(recipe_path, self.cell_path, self.seed, self.estimator,
                             self.log_dir, estop=self.estop)  # fmt: skip
         except Exception as exc:  # the reader sees which device kept the cell from opening
-            self._set_devices([{"role": "cell", "plugin": self.cell_name, "ok": False,
-                                "devices": [{"name": "open", "ok": False,
-                                             "detail": str(exc)}]}])  # fmt: skip
+            report = {"ok": False, "open": down(str(exc))}
+            self._set_devices([_role_status("cell", self.cell_name, report)])
             raise
         runner.observers.append(self._cycle_entered)
         self.runner = runner

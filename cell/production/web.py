@@ -180,12 +180,6 @@ class _Page:
             self._shared = (version, json.dumps(self.state_doc(None), default=str))
         return self._shared[1]
 
-    def _execute_state(self) -> str:
-        from cell.production.packml import State
-
-        running = self.service.machine.current is State.EXECUTE
-        return self.service.cycle_state if running else ""
-
     async def page(self, request: Request) -> Response:
         return HTMLResponse(PAGE.read_text())
 
@@ -207,7 +201,7 @@ class _Page:
                         while not queue.empty():
                             changes.add(queue.get_nowait())
                         if changes == {"cycle"}:
-                            cycle = json.dumps({"execute_state": self._execute_state()})
+                            cycle = json.dumps({"execute_state": self.service.execute_state()})
                             yield f"event: cycle\ndata: {cycle}\n\n"
                         else:
                             yield f"event: state\ndata: {self.shared_doc()}\n\n"
