@@ -20,8 +20,10 @@ from typing import Any
 import numpy as np
 
 from bench.datasets import TouchDataset, touch_dataset
+from bench.estimation_tasks import CHUNKS_PER_CPU, chunks
 from cell.contracts import Estimate, PluginContext
 from cell.errors import CellError
+from cell.executor import Executor, worker_cached
 from cell.geometry import SE2, pose_error
 from plugins.estimator.gradient_models import load_model
 from plugins.estimator.photometric import match_illumination
@@ -123,41 +125,33 @@ def gradient_mae(pred_gx, pred_gy, true_gx, true_gy) -> tuple[float, float, floa
 
 
 def reconstruction_table(
-    datasets: list[TouchDataset], models: list[str], progress: Callable[[], None] | None = None
+    datasets: list[TouchDataset],
+    models: list[str],
+    progress: Callable[[], None] | None = None,
+    executor: Executor | None = None,
 ) -> Table:
-    """MAE of each gradient model on the peg and every hole frame of each dataset."""
-    loaded = {m: load_model(m) for m in models}
+    """MAE of each gradient model on the peg and every hole frame of each dataset (with a
+    Ray ``executor``, chunks of frames as tasks: the same table)."""
+    loaded = {m: load_model(m) for m in models}  # a missing model fails here, before any task
+    local = executor is None or executor.name == "local"
+    jobs = _reconstruction_jobs(datasets, 1 if local else executor.cpus * CHUNKS_PER_CPU)
+    shared = (datasets, tuple(models))
+    if local:
+        found = [_reconstruction_errors(shared, job, progress, loaded) for job in jobs]
+    else:
+        tick = (lambda i: [progress() for _ in jobs[i][2]]) if progress else None
+        found = executor.map(_reconstruction_errors, shared, jobs, tick)
+    errors: dict[tuple[int, str], dict[str, list]] = {}
+    for (d, part, _), errs in zip(jobs, found, strict=True):
+        for m, e in errs.items():
+            errors.setdefault((d, part), {}).setdefault(m, []).extend(e)
     cols = ["connector", "part", "model", "frames", "Gx", "Gy", "θx", "θy"]
     cols += ["paper MLP Gx", "paper MLP θx", "paper CNN Gx", "paper CNN θx"]
     table = Table("Reconstruction (paper Table III): MAE over all pixels", cols)
-    for ds in datasets:
-        bg = ds.background().image
-        for part in ("peg", "hole"):
-            errs = {m: [] for m in models}
-            idx = [0] if part == "peg" else range(len(ds.poses))
-            for i in idx:
-                frame = ds.frames(i)[0 if part == "peg" else 1]
-                image = match_illumination(frame.image, bg)  # as the estimator reads it
-                for m, model in loaded.items():
-                    gx, gy = model.predict(image, bg)
-                    errs[m].append(gradient_mae(gx, gy, frame.truth.grad_x, frame.truth.grad_y))
-                if progress:
-                    progress()
-            paper = PAPER_RECONSTRUCTION.get((ds.recipe.name, part))
-            for m in models:
-                e = np.mean(errs[m], axis=0)
-                row = dict(zip(["Gx", "Gy", "θx", "θy"], map(float, e), strict=True))
-                row.update(connector=ds.recipe.name, part=part, model=m, frames=len(errs[m]))
-                if paper:
-                    row.update(
-                        {
-                            "paper MLP Gx": paper[0][0],
-                            "paper MLP θx": paper[0][2],
-                            "paper CNN Gx": paper[1][0],
-                            "paper CNN θx": paper[1][2],
-                        }
-                    )
-                table.rows.append(row)
+    for (d, part), errs in errors.items():
+        name = datasets[d].recipe.name
+        for m in models:
+            table.rows.append(_reconstruction_row(name, part, m, errs[m]))
     table.notes.append(
         "G in mm/pixel and θ = arctan(G) in degrees over all H×W pixels, as the paper defines "
         "them; ground truth is the deformed gel Taxim rendered. Paper numbers: real sensor.",
@@ -167,6 +161,50 @@ def reconstruction_table(
         "them (plugins/estimator/photometric.py).",
     )
     return table
+
+
+def _reconstruction_jobs(datasets, count: int) -> list[tuple[int, str, list[int]]]:
+    """(dataset, part, frame indices): the peg frame alone, the hole frames in ``count``
+    chunks (a frame's noise depends only on its index, so chunks change no number)."""
+    jobs = []
+    for d, ds in enumerate(datasets):
+        jobs.append((d, "peg", [0]))
+        jobs += [(d, "hole", piece) for piece in chunks(len(ds.poses), count)]
+    return jobs
+
+
+def _reconstruction_errors(shared, job, progress=None, loaded: dict | None = None) -> dict:
+    """Each model's :func:`gradient_mae` on the job's frames, in frame order; ``loaded``:
+    the models (on a worker, loaded once per process)."""
+    datasets, models = shared
+    d, part, indices = job
+    ds = datasets[d]
+    bg = ds.background().image
+    if loaded is None:
+        loaded = {m: worker_cached(("gradient model", m), lambda m=m: load_model(m))
+                  for m in models}  # fmt: skip
+    errs: dict[str, list] = {m: [] for m in models}
+    for i in indices:
+        frame = ds.frames(i)[0 if part == "peg" else 1]
+        image = match_illumination(frame.image, bg)  # as the estimator reads it
+        for m, model in loaded.items():
+            gx, gy = model.predict(image, bg)
+            errs[m].append(gradient_mae(gx, gy, frame.truth.grad_x, frame.truth.grad_y))
+        if progress:
+            progress()
+    return errs
+
+
+def _reconstruction_row(connector: str, part: str, model: str, errs: list) -> dict[str, Any]:
+    """One row of Table III: the mean MAE of ``model`` over the frames, the paper's beside."""
+    e = np.mean(errs, axis=0)
+    row = dict(zip(["Gx", "Gy", "θx", "θy"], map(float, e), strict=True))
+    row.update(connector=connector, part=part, model=model, frames=len(errs))
+    paper = PAPER_RECONSTRUCTION.get((connector, part))
+    if paper:
+        row.update({"paper MLP Gx": paper[0][0], "paper MLP θx": paper[0][2],
+                    "paper CNN Gx": paper[1][0], "paper CNN θx": paper[1][2]})  # fmt: skip
+    return row
 
 
 # ------------------------------------------------------------------ Table I: estimation

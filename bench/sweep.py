@@ -9,15 +9,17 @@ same fixed subset as ``--poses 16``), rotations 0–315° for the view sweep.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from shapely.geometry import box
 
-from bench.datasets import paper_grid, touch_dataset
+from bench.datasets import TouchDataset, paper_grid, touch_dataset
 from bench.evaluation import Table, error_stats, estimation_errors, estimation_methods
+from cell.executor import Executor, LocalExecutor
 from cell.geometry import SE2
+from cell.recipe import ConnectorRecipe
 from plugins.sensor.taxim_sensor import HEIGHT_PX, MM_PER_PIXEL, WIDTH_PX
 
 NOISE_SIGMA = (0.0, 1.0, 2.0, 4.0, 8.0)
@@ -39,44 +41,77 @@ def fraction_outside(recipe, T_s_hole: SE2) -> float:
     return max(0.0, float(1.0 - inside))
 
 
-def sweep_table(
-    recipes, seed: int, model: str = "mlp", progress: Callable[[], None] | None = None
-) -> tuple[Table, dict]:
-    """Rows per (connector, parameter, value); also returns the series for plotting."""
+@dataclass(frozen=True)
+class SweepCase:
+    """One point of the sweep: a dataset rendered with one nuisance changed."""
+
+    recipe: ConnectorRecipe
+    dataset: TouchDataset
+    parameter: str
+    value: float
+    #: the mean share of the hole opening outside the view (%), for the view sweep
+    outside: float | None = None
+
+
+def sweep_cases(recipes, seed: int) -> list[SweepCase]:
+    """Every point of the sweep, in the table's order (datasets rendered or read from the
+    cache here)."""
     grid = paper_grid()
     keep = sorted(np.random.default_rng(512).permutation(len(grid))[:16])
     poses = [grid[i] for i in keep]
-    cols = ["connector", "parameter", "value", "hole outside %", "poses", "failed"]
-    cols += ["trans mean", "trans p95", "rot mean", "rot p95"]
-    table = Table(f"Robustness sweep: touch2insert[{model}], 16 poses each, seed {seed}", cols)
-    series: dict = {}
-
-    def run(recipe, ds, parameter, value, outside=None):
-        method = estimation_methods(recipe, [model])[f"touch2insert[{model}]"]
-        errs = estimation_errors(ds, method, recipe.symmetry)
-        row = error_stats(errs, recipe.symmetry.round)
-        row.update(connector=recipe.name, parameter=parameter, value=value)
-        row["hole outside %"] = outside
-        table.rows.append({c: row.get(c) for c in cols})
-        series.setdefault((recipe.name, parameter), []).append((value, row["trans mean"]))
-        if progress:
-            progress()
-
+    cases = []
     for recipe in recipes:
         base = touch_dataset(recipe, poses, seed)
         for s in NOISE_SIGMA:
-            run(recipe, replace(base, noise_params=(s, 0.01, 0.01)), "pixel noise (grey)", s)
+            noisy = replace(base, noise_params=(s, 0.01, 0.01))
+            cases.append(SweepCase(recipe, noisy, "pixel noise (grey)", s))
         for g in ILLUMINATION:
-            run(recipe, replace(base, noise_params=(1.0, g, 0.01)), "illumination drift", g)
+            drifted = replace(base, noise_params=(1.0, g, 0.01))
+            cases.append(SweepCase(recipe, drifted, "illumination drift", g))
         for d in PRESS_DEPTH_MM:
             pressed = recipe.model_copy(
                 update={"process": recipe.process.model_copy(update={"press_depth_mm": d})}
             )
-            run(pressed, touch_dataset(pressed, poses, seed), "press depth (mm)", d)
+            ds = touch_dataset(pressed, poses, seed)
+            cases.append(SweepCase(pressed, ds, "press depth (mm)", d))
         for off in VIEW_OFFSET_MM:
             view_poses = [SE2(off, 0.0, float(a)) for a in range(0, 360, 45)]
             outside = 100.0 * float(np.mean([fraction_outside(recipe, p) for p in view_poses]))
-            run(recipe, touch_dataset(recipe, view_poses, seed), "hole offset x (mm)", off, outside)
+            ds = touch_dataset(recipe, view_poses, seed)
+            cases.append(SweepCase(recipe, ds, "hole offset x (mm)", off, outside))
+    return cases
+
+
+def sweep_case_errors(model: str, case: SweepCase) -> list:
+    """touch2insert[``model``]'s errors on the case's poses (an executor task)."""
+    method = estimation_methods(case.recipe, [model])[f"touch2insert[{model}]"]
+    return estimation_errors(case.dataset, method, case.recipe.symmetry)
+
+
+def sweep_table(
+    recipes,
+    seed: int,
+    model: str = "mlp",
+    progress: Callable[[], None] | None = None,
+    executor: Executor | None = None,
+) -> tuple[Table, dict]:
+    """Rows per (connector, parameter, value); also returns the series for plotting. With
+    a Ray ``executor`` each point is a task: the same table."""
+    cases = sweep_cases(recipes, seed)
+    runner = executor or LocalExecutor()
+    found = runner.map(sweep_case_errors, model, cases, progress and (lambda _i: progress()))
+    cols = ["connector", "parameter", "value", "hole outside %", "poses", "failed"]
+    cols += ["trans mean", "trans p95", "rot mean", "rot p95"]
+    table = Table(f"Robustness sweep: touch2insert[{model}], 16 poses each, seed {seed}", cols)
+    series: dict = {}
+    for case, errs in zip(cases, found, strict=True):
+        row = error_stats(errs, case.recipe.symmetry.round)
+        row.update(connector=case.recipe.name, parameter=case.parameter, value=case.value)
+        row["hole outside %"] = case.outside
+        table.rows.append({c: row.get(c) for c in cols})
+        series.setdefault((case.recipe.name, case.parameter), []).append(
+            (case.value, row["trans mean"])
+        )
     table.notes.append(
         "One nuisance at a time; the others at the cell defaults (noise 1 grey level, drifts "
         "0.01, the recipe's press depth). A failed estimate counts as 10 mm / 180°."

@@ -16,6 +16,7 @@ workers must have this package installed at the same version.
 from __future__ import annotations
 
 import abc
+import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -83,7 +84,11 @@ class RayExecutor(Executor):
         self._ray = ray
         self._started = not ray.is_initialized()
         if self._started:
-            options: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False}
+            options: dict[str, Any] = {
+                "log_to_driver": False,
+                "include_dashboard": False,
+                "logging_level": logging.WARNING,  # no "Started a local Ray instance" line
+            }
             if address:
                 ray.init(address=address, **options)
             else:

@@ -39,11 +39,19 @@ def test_an_unknown_executor_or_an_address_without_ray_is_refused():
         make_executor("local", "ray://10.0.0.1:10001")
 
 
+@pytest.fixture(scope="module")
+def ray_executor():
+    """One local Ray instance (2 CPUs, loopback) for the module's tests."""
+    with make_executor("ray", num_cpus=2) as executor:
+        assert executor.cpus == 2
+        yield executor
+
+
 def _rows(table):
     return [{k: v for k, v in row.items() if k not in TIME_COLUMNS} for row in table.rows]
 
 
-def test_the_estimation_table_on_ray_is_the_local_one(recipes):
+def test_the_estimation_table_on_ray_is_the_local_one(recipes, ray_executor):
     from bench.datasets import touch_dataset
 
     poses = [SE2(1.5, -2.0, 30.0), SE2(-3.0, 1.0, 200.0), SE2(0.5, 3.5, 95.0),
@@ -51,15 +59,13 @@ def test_the_estimation_table_on_ray_is_the_local_one(recipes):
     datasets = [touch_dataset(recipes["usb_c"], poses, seed=21)]
     methods = ["touch2insert", "touch2insert+retouch", "gt-height"]
     local, _ = estimation_table(datasets, methods, ["cnn"], "float32", "t")
-    with make_executor("ray", num_cpus=2) as ray_executor:
-        assert ray_executor.cpus == 2
-        distributed, results = estimation_table(datasets, methods, ["cnn"], "float32", "t",
-                                                executor=ray_executor)  # fmt: skip
+    distributed, results = estimation_table(datasets, methods, ["cnn"], "float32", "t",
+                                            executor=ray_executor)  # fmt: skip
     assert _rows(distributed) == _rows(local)
     assert len(results[("touch2insert[cnn]", "usb_c")]) == len(poses)
 
 
-def test_calibration_presses_rendered_on_ray_are_the_local_ones():
+def test_calibration_presses_rendered_on_ray_are_the_local_ones(ray_executor):
     import numpy as np
 
     from plugins.estimator.calibration import sphere_presses
@@ -67,9 +73,8 @@ def test_calibration_presses_rendered_on_ray_are_the_local_ones():
 
     spheres, bg = sphere_presses(3, seed=4)
     shapes, shapes_bg = primitive_presses(3, seed=4)
-    with make_executor("ray", num_cpus=2) as ray_executor:
-        ray_spheres, ray_bg = sphere_presses(3, seed=4, executor=ray_executor)
-        ray_shapes, _ = primitive_presses(3, seed=4, executor=ray_executor)
+    ray_spheres, ray_bg = sphere_presses(3, seed=4, executor=ray_executor)
+    ray_shapes, _ = primitive_presses(3, seed=4, executor=ray_executor)
     assert np.array_equal(bg, ray_bg)
     for a, b in zip(spheres, ray_spheres, strict=True):
         assert np.array_equal(a.image, b.image) and a.true_center_px == b.true_center_px
@@ -79,7 +84,7 @@ def test_calibration_presses_rendered_on_ray_are_the_local_ones():
     assert not np.array_equal(shapes[0][0], shapes_bg)  # a press, not the background
 
 
-def test_the_insertion_table_on_ray_is_the_local_one(tmp_path):
+def test_the_insertion_table_on_ray_is_the_local_one(tmp_path, ray_executor):
     from bench.evaluation import insertion_table
     from tests.conftest import CONNECTORS, SIM_CELL
 
@@ -89,6 +94,36 @@ def test_the_insertion_table_on_ray_is_the_local_one(tmp_path):
         return [{k: v for k, v in r.items() if k != "median estimate s"} for r in rows]
 
     local = table()
-    with make_executor("ray", num_cpus=2) as ray_executor:
-        assert table(ray_executor) == local
+    assert table(ray_executor) == local
     assert local[0]["cycles"] == 4
+
+
+def test_the_reconstruction_table_on_ray_is_the_local_one(recipes, ray_executor):
+    from bench.datasets import touch_dataset
+    from bench.evaluation import reconstruction_table
+
+    poses = [SE2(1.0, -2.0, 45.0), SE2(-3.0, 1.0, 180.0), SE2(2.0, 3.0, 270.0)]
+    datasets = [touch_dataset(recipes["usb_c"], poses, seed=21)]
+    ticks: list[int] = []
+    local = reconstruction_table(datasets, ["lut", "mlp"])
+    distributed = reconstruction_table(datasets, ["lut", "mlp"], lambda: ticks.append(1),
+                                       ray_executor)  # fmt: skip
+    assert distributed.rows == local.rows
+    assert [(r["part"], r["frames"]) for r in local.rows] == [("peg", 1)] * 2 + [("hole", 3)] * 2
+    assert len(ticks) == 1 + len(poses)  # each frame reported once
+
+
+def test_the_sweep_on_ray_is_the_local_one(recipes, ray_executor, monkeypatch):
+    import bench.sweep as sweep
+    from bench.datasets import paper_grid
+
+    # one value per nuisance, on 3 of the grid's poses: the same code path, a CI-sized cost
+    monkeypatch.setattr(sweep, "paper_grid", lambda: paper_grid()[:3])
+    for name, values in (("NOISE_SIGMA", (2.0,)), ("ILLUMINATION", (0.05,)),
+                         ("PRESS_DEPTH_MM", (0.8,)), ("VIEW_OFFSET_MM", (6.0,))):  # fmt: skip
+        monkeypatch.setattr(sweep, name, values)
+    local, series = sweep.sweep_table([recipes["audio_jack"]], seed=5, model="lut")
+    distributed, ray_series = sweep.sweep_table([recipes["audio_jack"]], 5, "lut", None,
+                                                ray_executor)  # fmt: skip
+    assert distributed.rows == local.rows and ray_series == series
+    assert [r["poses"] for r in local.rows] == [3, 3, 3, 8]

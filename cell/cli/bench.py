@@ -144,9 +144,11 @@ def bench_estimation(
         from bench.sweep import sweep_figure, sweep_table
 
         _, recipes = _bench_recipes(connector, recipe)
-        with progress_bar("sweep") as progress:
-            task = progress.add_task("sweep", total=20 * len(recipes))
-            table, series = sweep_table(recipes, seed, model[0], lambda: progress.advance(task))
+        with (
+            _bar("sweep", 20 * len(recipes)) as advance,
+            _executor(executor, address, workers) as runner,
+        ):
+            table, series = sweep_table(recipes, seed, model[0], advance, runner)
         if out_dir is not None:
             clearances = {r.name: r.clearance_mm() for r in recipes}
             err.print(f"wrote {sweep_figure(series, out_dir, clearances)}")
@@ -228,8 +230,12 @@ def bench_reconstruction(
     model: list[str] = typer.Option(["lut", "mlp", "cnn"], help="gradient models to compare"),
     out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+    executor: str = EXECUTOR_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    workers: int | None = WORKERS_OPTION,
 ) -> None:
-    """Paper Table III: gradient MAE against the rendered ground truth, peg and hole."""
+    """Paper Table III: gradient MAE against the rendered ground truth, peg and hole (with
+    --executor ray, chunks of frames as Ray tasks: the same table)."""
     from bench.evaluation import reconstruction_table
 
     try:
@@ -242,9 +248,8 @@ def bench_reconstruction(
     _, recipes = _bench_recipes(connector, recipe)
     datasets = _datasets(recipes, poses, seed)
     total = sum(len(d.poses) + 1 for d in datasets)
-    with progress_bar("reconstruction") as progress:
-        task = progress.add_task("mae", total=total)
-        table = reconstruction_table(datasets, model, lambda: progress.advance(task))
+    with _bar("reconstruction", total) as advance, _executor(executor, address, workers) as runner:
+        table = reconstruction_table(datasets, model, advance, runner)
     _bench_report(table, out_dir, "reconstruction", json_out, {"seed": seed, "poses": poses})
 
 
