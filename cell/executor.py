@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import abc
 import logging
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -89,10 +90,13 @@ class RayExecutor(Executor):
                 "include_dashboard": False,
                 "logging_level": logging.WARNING,  # no "Started a local Ray instance" line
             }
-            if address:
-                ray.init(address=address, **options)
-            else:
-                ray.init(num_cpus=num_cpus, _node_ip_address="127.0.0.1", **options)
+            with warnings.catch_warnings():
+                # Ray's fork is followed by exec (its raylet), which JAX's warning does not know
+                warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+                if address:
+                    ray.init(address=address, **options)
+                else:
+                    ray.init(num_cpus=num_cpus, _node_ip_address="127.0.0.1", **options)
         self._task = ray.remote(_run_task)
         #: the CPUs the cluster offers (how finely work is worth splitting)
         self.cpus = int(ray.cluster_resources().get("CPU", 1))

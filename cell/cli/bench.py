@@ -253,6 +253,40 @@ def bench_reconstruction(
     _bench_report(table, out_dir, "reconstruction", json_out, {"seed": seed, "poses": poses})
 
 
+@bench_app.command("executors")
+def bench_executors(
+    connector: list[str] = CONNECTOR_OPTION,
+    recipe: list[str] = RECIPE_OPTION,
+    poses: int = typer.Option(512, min=1, max=512, help="poses of the paper's grid"),
+    seed: int = typer.Option(1000, help="sensor-noise seed of the dataset"),
+    method: list[str] = typer.Option(["touch2insert"], help="estimation methods"),
+    model: list[str] = typer.Option(["cnn"], help="gradient models for touch2insert"),
+    workers: list[int] = typer.Option(
+        [1, 2], "--workers", min=1, help="Ray worker counts to try (a local instance each)"
+    ),
+    address: str | None = typer.Option(
+        None, "--address", help="instead of local instances: the Ray cluster at this address"
+    ),
+    repeats: int = typer.Option(1, min=1, help="runs per executor (the median is reported)"),
+    out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document"),
+) -> None:
+    """The estimation table here and on Ray with each worker count: wall time, speed-up,
+    and whether the table is the local one digit for digit (bench/executors.py)."""
+    from bench.executors import executor_scaling
+
+    _check_methods(method)
+    _check_estimator_settings(model, "float32", False)
+    _, recipes = _bench_recipes(connector, recipe)
+    datasets = _datasets(recipes, poses, seed)
+    try:
+        table = executor_scaling(datasets, method, model, workers, address, repeats,
+                                 lambda what: err.print(f"running: {what}"))  # fmt: skip
+    except ImportError as exc:
+        _fail(f"bench executors needs ray installed ({exc})")
+    _bench_report(table, out_dir, "executors", json_out, {"seed": seed, "poses": poses})
+
+
 @bench_app.command("insertion")
 def bench_insertion(
     connector: list[str] = CONNECTOR_OPTION,
