@@ -1,4 +1,5 @@
-"""``cell calibrate``: retrain a gradient model from rendered ball presses."""
+"""``cell calibrate``: retrain a gradient model from rendered ball presses, or calibrate a
+real sensor from its own (``--from``, a GelSight SDK calibration folder)."""
 
 from __future__ import annotations
 
@@ -47,8 +48,26 @@ def calibrate(
         "measured worse on development poses)",
     ),
     output: Path | None = typer.Option(
-        None, "--out", "--output", help="weights file (default: the shipped one)"
+        None,
+        "--out",
+        "--output",
+        help="weights file (default: calibrations/<model>.npz here, or with --from "
+        "CALIB_DIR/touch2insert-<model>.npz); its identity goes beside it as .json",
     ),
+    overwrite_shipped: bool = typer.Option(
+        False, "--overwrite-shipped", help="write the shipped weights (default: never)"
+    ),
+    from_dir: Path | None = typer.Option(
+        None,
+        "--from",
+        help="calibrate a real sensor from its ball presses: a GelSight SDK calibration "
+        "folder (background.png, catalog.csv, <d>mm/<n>/gelsight.png, label.npz where "
+        "labelled; unlabelled presses are labelled automatically)",
+    ),
+    mm_per_pixel: float = typer.Option(
+        0.0634, min=0.005, max=0.5, help="--from: the sensor's pixel size (GelSight Mini: 0.0634)"
+    ),
+    serial: str = typer.Option("unknown", help="--from: the sensor's serial, for the identity"),
     executor: str = EXECUTOR_OPTION,
     address: str | None = ADDRESS_OPTION,
     workers: int | None = WORKERS_OPTION,
@@ -66,6 +85,18 @@ def calibrate(
 
     if model not in MODELS:
         _fail(f"unknown gradient model {model!r}; known: {sorted(MODELS)}")
+    shipped_weights = WEIGHTS_DIR / f"{model}.npz"
+    if overwrite_shipped and output is None:
+        output = shipped_weights
+    default = Path("calibrations") / f"{model}.npz"
+    if from_dir is not None:
+        default = from_dir / f"touch2insert-{model}.npz"
+    path = output or default
+    if path.resolve() == shipped_weights.resolve() and not overwrite_shipped:
+        _fail(f"--out {path} is the shipped {model} weights: --overwrite-shipped replaces them")
+    if from_dir is not None:
+        _calibrate_from(from_dir, model, mm_per_pixel, seed, epochs, serial, path)
+        return
     runner = _executor(executor, address, workers)  # closed once the presses are rendered
     if model == "cnn":
         from plugins.estimator.primitives import primitive_presses
@@ -97,6 +128,41 @@ def calibrate(
             trained, mae = calibration.train_lut(data, background)
         else:
             trained, mae = calibration.train_mlp(data, background, seed, epochs, log=out.print)
-    path = output or WEIGHTS_DIR / f"{model}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
     trained.save(path)
     out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
+
+
+def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int, epochs: int,
+                    serial: str, path: Path) -> None:  # fmt: skip
+    """``cell calibrate --from``: label, train, measure on held-out presses, write."""
+    from cell import __version__
+    from cell.errors import CellError
+    from plugins.estimator.calibration_folder import read_folder
+    from plugins.estimator.folder_calibration import SCALE_TOLERANCE, calibrate_folder
+
+    try:
+        data = read_folder(folder)
+        done = calibrate_folder(data, model, mm_per_pixel, seed, epochs, serial, log=out.print)
+    except (CellError, ValueError) as exc:
+        _fail(str(exc))
+    ident = done.identity
+    ident.software = f"touch2insert {__version__}"
+    auto = sum(p.source == "auto" for p in done.labelled)
+    out.print(f"{len(data.presses)} presses: {len(done.labelled) - auto} labelled by hand, "
+              f"{auto} automatically, {len(done.unsure)} set aside")  # fmt: skip
+    for u in done.unsure:
+        out.print(f"  set aside {u.press.reldir}: {u.reason} (label it: label.npz)")
+    out.print(f"trained on {ident.presses_trained}, held out {ident.presses_held_out}: "
+              f"gradient MAE {ident.train_mae:.4f} px/px training, "
+              f"{ident.held_out_mae:.4f} px/px held out (contact pixels)")  # fmt: skip
+    ratio = ident.recovered_radius_ratio
+    out.print(f"ball radius recovered from the held-out gradients: {ratio:.3f} × the declared")
+    if abs(ratio - 1.0) > SCALE_TOLERANCE:
+        out.print(f"warning: {abs(ratio - 1) * 100:.1f} % off: labels or --mm-per-pixel "
+                  f"({mm_per_pixel}) are wrong; the gradients imply {mm_per_pixel / ratio:.4f} "
+                  "mm/px")  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    done.model.save(path)
+    written = ident.write(path)
+    out.print(f"wrote {path} and {written} in {done.seconds:.0f} s")
