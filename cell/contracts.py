@@ -215,6 +215,12 @@ class TactileSensor(Plugin):
     def capture(self, kind: PartKind) -> TactileFrame:
         """Capture one frame while the sensor is pressed against ``kind``."""
 
+    @classmethod
+    def frame_scale_mm(cls, params: dict[str, Any]) -> float | None:
+        """The pixel size (mm) of this sensor's frames with ``params``, where it is known
+        without connecting (``cell estimate`` gives image files this scale); None if not."""
+        return None
+
 
 class Robot(Plugin):
     """The arm, its gripper and its wrist force/torque sensor; planar poses plus height.

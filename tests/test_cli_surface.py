@@ -40,6 +40,19 @@ BAD = {
     "run": (["usb_cc"], 2),
     "machine": (["--out", "/nonexistent-dir/diagram.mmd"], 2),
     "calibrate": (["--model", "foo"], 2),
+    "estimate": (
+        [
+            "--recipe",
+            "usb_c",
+            "--peg",
+            "/nonexistent-dir/p.png",
+            "--hole",
+            "/nonexistent-dir/h.png",
+            "--background",
+            "/nonexistent-dir/b.png",
+        ],
+        2,
+    ),
     "doctor": (["--cell", "no_such_cell"], 2),
     "audit": (["missing.mcap"], 2),
     "replay": (["missing.mcap"], 2),
@@ -160,6 +173,8 @@ def _json_args(name: str, folder: Path) -> list[str] | None:
         return ["--state-dir", str(_production_state(folder))]
     logs = folder / "logs"
     log = next(logs.glob("*.mcap"))
+    if name == "estimate":
+        return ["--recipe", "usb_c", *_frames_as_files(log, folder)]
     return {
         "run": None,  # the fixture ran it
         "doctor": ["--cell", "sim"],
@@ -183,6 +198,21 @@ def _json_args(name: str, folder: Path) -> list[str] | None:
         "logs prune": ["--log-dir", str(logs), "--max-age-days", "3650", "--dry-run"],
         "bench serve": ["--parts", "2", "--rounds", "1"],
     }[name]  # fmt: skip
+
+
+def _frames_as_files(log: Path, folder: Path) -> list[str]:
+    """The log's peg, hole and background frames written as PNG files: their options."""
+    import cv2
+
+    from cell.logs.read import read_log
+    from cell.logs.replay import logged_frames
+
+    args = []
+    for kind, frame in logged_frames(read_log(log)).items():
+        path = folder / f"frame-{kind}.png"
+        cv2.imwrite(str(path), frame.image[:, :, ::-1])
+        args += [f"--{kind}", str(path)]
+    return args
 
 
 def _production_state(folder: Path) -> Path:

@@ -6,7 +6,7 @@ import importlib
 from cell.cli.app import app, main
 
 #: the command modules, in the order ``cell --help`` lists their commands
-COMMAND_MODULES = ("run", "serve", "calibrate", "logs", "fleet", "recipes", "bench")
+COMMAND_MODULES = ("run", "serve", "calibrate", "estimate", "logs", "fleet", "recipes", "bench")
 for _name in COMMAND_MODULES:
     importlib.import_module(f"cell.cli.{_name}")
 

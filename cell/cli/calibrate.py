@@ -131,6 +131,22 @@ def calibrate(
     path.parent.mkdir(parents=True, exist_ok=True)
     trained.save(path)
     out.print(f"training L1 {mae:.4f} px/px; wrote {path} ({path.stat().st_size / 1024:.0f} kB)")
+    _write_simulated_identity(model, trained, n, seed, mae, path)
+
+
+def _write_simulated_identity(model: str, trained, n: int, seed: int, mae: float, path: Path):
+    """The identity beside simulated weights, measured on sphere presses of another seed."""
+    from cell import __version__
+    from plugins.estimator.calibration import sphere_presses
+    from plugins.estimator.folder_calibration import simulated_identity
+
+    count, other = max(10, min(50, n)), seed + 101
+    frames, background = sphere_presses(count, other)
+    identity = simulated_identity(model, trained, frames, background, mae,
+                                  f"{count} presses, seed {other}")  # fmt: skip
+    identity.software = f"touch2insert {__version__}"
+    out.print(f"held-out MAE {identity.held_out_mae:.4f} px/px on {count} sphere presses; "
+              f"wrote {identity.write(path)}")  # fmt: skip
 
 
 def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int, epochs: int,

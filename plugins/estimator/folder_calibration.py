@@ -4,23 +4,23 @@ Each press is labelled by its ``label.npz`` when it has one, else by the automat
 (:mod:`plugins.estimator.press_labels`); presses the detector is unsure of are set aside and
 listed, never trained on. A seeded share of the labelled presses is held out: the model is
 trained on the rest and its gradient MAE is measured on the held-out ones against their
-labels. The result carries an identity (:class:`CalibrationIdentity`) written beside the
-weights. Positions are image pixels, gradients px/px, lengths mm.
+labels. The result carries an identity (:class:`cell.calibration.CalibrationIdentity`),
+written beside the weights. Positions are image pixels, gradients px/px, lengths mm.
 """
 
 from __future__ import annotations
 
 import datetime as dt
-import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
+from cell.calibration import CalibrationIdentity
 from plugins.estimator.calibration import CalibrationFrame, train_lut, train_mlp
 from plugins.estimator.calibration_folder import CalibrationFolder, CircleLabel, Press
+from plugins.estimator.domain_gate import domain_statistics
 from plugins.estimator.gradient_models import GradientModel
 from plugins.estimator.press_labels import MIN_AUTO_QUALITY, circle_gradients, detect_circle
 
@@ -111,59 +111,6 @@ def recovered_ball_radius_px(model: GradientModel, frame: CalibrationFrame, back
 
 
 @dataclass
-class CalibrationIdentity:
-    """What a calibration is and what it covered; written as JSON beside the weights."""
-
-    model: str
-    sensor_serial: str
-    created: str
-    source: str
-    mm_per_pixel: float
-    ball_diameters_mm: list[float]
-    presses_trained: int
-    presses_held_out: int
-    presses_unsure: list[str]
-    train_mae: float
-    held_out_mae: float
-    recovered_radius_ratio: float
-    frames: dict[str, list[float]] = field(default_factory=dict)
-    software: str = ""
-
-    def write(self, weights: Path) -> Path:
-        path = identity_path(weights)
-        path.write_text(json.dumps(asdict(self), indent=1) + "\n")
-        return path
-
-
-def identity_path(weights: Path) -> Path:
-    """Where a calibration's identity lives: beside its weights, ``.json`` for ``.npz``."""
-    return Path(weights).with_suffix(".json")
-
-
-def frame_statistics(folder: CalibrationFolder, presses: list[LabelledPress]) -> dict:
-    """The frames a calibration covered, for the out-of-domain gate: the background's mean
-    and spread per channel, and the contact's difference from it (per channel mean, spread
-    and the 5th/50th/95th percentile of the per-press peak)."""
-    bg = folder.background.astype(np.float32)
-    diffs, peaks = [], []
-    for p in presses:
-        diff = p.press.image.astype(np.float32) - bg
-        h, w = diff.shape[:2]
-        rows, cols = np.mgrid[0:h, 0:w]
-        inside = (cols - p.label.x_px) ** 2 + (rows - p.label.y_px) ** 2 < p.label.radius_px**2
-        diffs.append(diff[inside])
-        peaks.append(float(np.abs(diff).sum(axis=2).max()))
-    contact = np.concatenate(diffs)
-    return {
-        "background_mean_rgb": bg.reshape(-1, 3).mean(axis=0).round(2).tolist(),
-        "background_std_rgb": bg.reshape(-1, 3).std(axis=0).round(2).tolist(),
-        "contact_diff_mean_rgb": contact.mean(axis=0).round(2).tolist(),
-        "contact_diff_std_rgb": contact.std(axis=0).round(2).tolist(),
-        "contact_peak_p5_p50_p95": np.percentile(peaks, [5, 50, 95]).round(1).tolist(),
-    }
-
-
-@dataclass
 class FolderCalibration:
     model: GradientModel
     identity: CalibrationIdentity
@@ -211,6 +158,36 @@ def calibrate_folder(
         train_mae=float(train_mae),
         held_out_mae=contact_mae(trained, test, bg),
         recovered_radius_ratio=float(np.nanmedian(ratios)),
-        frames=frame_statistics(folder, labelled),
+        frames=domain_statistics(folder.background, [p.press.image for p in labelled]),
     )
     return FolderCalibration(trained, identity, labelled, unsure, time.perf_counter() - started)
+
+
+def simulated_identity(
+    model: str,
+    trained: GradientModel,
+    frames: list[CalibrationFrame],
+    background,
+    train_mae: float | None,
+    presses: str,
+) -> CalibrationIdentity:
+    """The identity of a model trained for the simulated Mini, measured on sphere
+    ``frames`` it was not trained on (``presses`` says which)."""
+    from plugins.estimator.calibration import SPHERE_DIAMETER_MM
+    from plugins.sensor.taxim_sensor import MM_PER_PIXEL
+
+    return CalibrationIdentity(
+        model=model,
+        sensor_serial="simulated GelSight Mini (Taxim)",
+        created=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        source=f"sphere presses rendered by Taxim, {presses}",
+        mm_per_pixel=MM_PER_PIXEL,
+        ball_diameters_mm=[SPHERE_DIAMETER_MM],
+        presses_trained=0,
+        presses_held_out=len(frames),
+        presses_unsure=[],
+        train_mae=train_mae,
+        held_out_mae=contact_mae(trained, frames, background),
+        recovered_radius_ratio=None,
+        frames=domain_statistics(background, [f.image for f in frames]),
+    )

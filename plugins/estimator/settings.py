@@ -24,6 +24,12 @@ class Touch2InsertParams(PluginParams):
 
     gradient_model: Literal[GRADIENT_MODELS] = "cnn"  # type: ignore[valid-type]  # gradient_models
     weights: str | None = None  # a weights file instead of the shipped one
+    #: a sensor's calibration (``cell calibrate --from``): its weights file, whose identity
+    #: (``.json`` beside it) names the model; instead of ``weights``
+    calibration: str | None = None
+    #: refuse frames unlike those the model was calibrated on (plugins/estimator/domain_gate.py;
+    #: needs the weights' identity, which the shipped weights and every calibration have)
+    domain_gate: StrictBool = True
     illumination_correction: StrictBool = True  # match each frame's channels to the background
     #: cores to use: with two or more, peg and hole are reconstructed side by side, each with
     #: half of them as torch intra-op threads (faster than one frame on two threads)
@@ -38,6 +44,30 @@ class Touch2InsertParams(PluginParams):
     plateau_fraction: Annotated[FinitePositive, Field(lt=1.0)] = 0.6
     plateau_radius_mm: FinitePositive = 0.8
     height_floor_mm: FiniteNonNegative = 0.1
+
+    @model_validator(mode="after")
+    def _calibration_names_its_model(self) -> Touch2InsertParams:
+        if self.calibration is None:
+            return self
+        from pathlib import Path
+
+        from cell.calibration import read_identity
+
+        if self.weights is not None:
+            raise ValueError("give calibration or weights, not both")
+        if not Path(self.calibration).is_file():
+            raise ValueError(f"calibration {self.calibration}: no such weights file")
+        try:
+            identity = read_identity(Path(self.calibration))
+        except Exception as exc:  # CalibrationError: the file and the fault
+            raise ValueError(str(exc)) from exc
+        if "gradient_model" in self.model_fields_set and self.gradient_model != identity.model:
+            raise ValueError(
+                f"gradient_model {self.gradient_model!r} but the calibration is a "
+                f"{identity.model!r} model"
+            )
+        self.gradient_model = identity.model
+        return self
 
     @model_validator(mode="after")
     def _bfloat16_only_where_it_was_measured(self) -> Touch2InsertParams:

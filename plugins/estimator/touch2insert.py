@@ -44,13 +44,16 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cell.calibration import read_identity
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame
 from cell.errors import EstimationError
 from cell.geometry import SE2, wrap_deg
 from cell.params import parse_params
 from cell.symmetry import Symmetry
 from plugins.estimator import boundary_fit, discriminate, filtering
-from plugins.estimator.gradient_models import load_model
+from plugins.estimator.domain_gate import domain_problems, model_domain
+from plugins.estimator.gradient_models import WEIGHTS_DIR, load_model
+from plugins.estimator.photometric import match_illumination
 from plugins.estimator.reconstruction import Reconstructor
 from plugins.estimator.registration import (
     CloudGrids,
@@ -109,10 +112,16 @@ class Touch2InsertEstimator(Estimator):
         p = parse_params("touch2insert", Touch2InsertParams, params)
         self.recipe = context.recipe
         self.model_name = p.gradient_model
+        self.calibration = read_identity(Path(p.calibration)) if p.calibration else None
+        self.calibration_file = p.calibration
+        weights = p.calibration or p.weights
         self.reconstructor = Reconstructor(
-            load_model(self.model_name, Path(p.weights) if p.weights else None),
+            load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
         )
+        weights_file = Path(weights) if weights else WEIGHTS_DIR / f"{self.model_name}.npz"
+        #: what the model's calibration frames looked like (None: no gate)
+        self.domain = model_domain(weights_file) if p.domain_gate else None
         self.threads = p.threads
         self.reconstructor.model.threads = max(1, self.threads // 2)
         self.precision = p.precision
@@ -139,12 +148,24 @@ class Touch2InsertEstimator(Estimator):
             self.max_opening_hull_mm2 = float(grown.area)
 
     def health(self) -> dict[str, Any]:
-        return {
+        out = {
             "ok": True,
             "gradient_model": self.model_name,
+            "domain_gate": "on" if self.domain is not None else "off",
             "precision": self.precision,
             "illumination_correction": self.reconstructor.illumination_correction,
         }
+        if self.calibration is not None:
+            c = self.calibration
+            out["calibration"] = {
+                "file": self.calibration_file,
+                "sensor_serial": c.sensor_serial,
+                "created": c.created,
+                "age_days": round(c.age_days(), 1),
+                "mm_per_pixel": c.mm_per_pixel,
+                "held_out_mae": c.held_out_mae,
+            }
+        return out
 
     def prepare(self, background: TactileFrame) -> None:
         """Reconstruct the no-contact frame (about 30 ms: a CNN pass and a Poisson solve) on
@@ -302,6 +323,8 @@ class Touch2InsertEstimator(Estimator):
     def estimate(self, peg, hole, background) -> Estimate:
         if background is None:
             raise EstimationError("touch2insert needs the sensor's no-contact background frame")
+        self._check_scale(peg, hole, background)
+        self._check_domain(peg, hole, background)
         t0 = time.perf_counter()
         clouds = self.filtered_clouds(peg, hole, background)
         return self.register(
@@ -311,6 +334,33 @@ class Touch2InsertEstimator(Estimator):
             hole_mm_per_pixel=hole.mm_per_pixel,
             peg_mm_per_pixel=peg.mm_per_pixel,
         )
+
+    def _check_scale(self, *frames: TactileFrame) -> None:
+        """Refuse frames whose pixel size is not the calibration's: its gradients were
+        labelled at that scale, and every millimetre of the estimate depends on it."""
+        if self.calibration is None:
+            return
+        want = self.calibration.mm_per_pixel
+        for f in frames:
+            if abs(f.mm_per_pixel - want) > 0.005 * want:
+                raise EstimationError(
+                    f"a {f.kind or 'background'} frame at {f.mm_per_pixel:g} mm/px, but the "
+                    f"calibration {self.calibration_file} is for {want:g} mm/px"
+                )
+
+    def _check_domain(self, peg: TactileFrame, hole: TactileFrame, background) -> None:
+        """Refuse frames outside what the model was calibrated on, naming why."""
+        if self.domain is None:
+            return
+        problems = []
+        for frame in (peg, hole):
+            image = frame.image
+            if self.reconstructor.illumination_correction:
+                image = match_illumination(image, background.image)  # as the model reads it
+            problems += domain_problems(self.domain, image, background.image, frame.kind)
+        if problems:
+            unique = list(dict.fromkeys(problems))
+            raise EstimationError("frames outside the calibration's domain: " + "; ".join(unique))
 
     def register(
         self,

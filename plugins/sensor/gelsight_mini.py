@@ -60,6 +60,10 @@ class GelSightMini(TactileSensor):
 
     Params = GelSightMiniParams
 
+    @classmethod
+    def frame_scale_mm(cls, params: dict[str, Any]) -> float | None:
+        return parse_params("gelsight_mini", GelSightMiniParams, params).mm_per_pixel
+
     def __init__(self, params: dict[str, Any], context: PluginContext):
         p = parse_params("gelsight_mini", GelSightMiniParams, params)
         self.source_spec = p.source

@@ -162,6 +162,10 @@ class TaximSensor(TactileSensor):
         )
         self._background: np.ndarray | None = None
 
+    @classmethod
+    def frame_scale_mm(cls, params: dict[str, Any]) -> float | None:
+        return MM_PER_PIXEL
+
     @property
     def world(self):
         """The simulated world of the current cycle."""

@@ -1,0 +1,120 @@
+"""Estimate from image files: a peg, a hole and a no-contact frame recorded by any GelSight,
+through the estimator a cell config names (``cell estimate``).
+
+The frames' pixel size is, in this order: the one given, the calibration's, the cell's
+sensor's (its ``frame_scale_mm``). With ``calibration`` (a ``cell calibrate --from``
+weights file) the cell's estimator is the touch2insert estimator on that calibration, its
+``gradient_model`` and ``weights`` set aside (the calibration names its model). The same
+frames, estimator and settings give the estimate ``cell run`` logged, bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from cell import registry
+from cell.calibration import read_identity
+from cell.contracts import Estimate, PluginContext, TactileFrame
+from cell.errors import CellError, TactileImageError
+from cell.recipe import CellConfig, ConnectorRecipe
+from cell.sequence import retouch_reason
+
+
+@dataclass(frozen=True)
+class FileEstimate:
+    """An estimate from files, with what made it."""
+
+    estimate: Estimate
+    estimator: str
+    params: dict[str, Any]
+    mm_per_pixel: float
+    scale_from: str  # "given", "calibration" or "sensor <plugin>"
+    #: why the cell would touch again rather than insert on it ("" = it would insert)
+    retouch: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "estimator": self.estimator,
+            "params": self.params,
+            "mm_per_pixel": self.mm_per_pixel,
+            "scale_from": self.scale_from,
+            "cell_would": "re-touch" if self.retouch else "insert",
+            "retouch_reason": self.retouch,
+            **self.estimate.as_dict(),
+        }
+
+
+def read_frame(path: Path, kind: str | None, mm_per_pixel: float) -> TactileFrame:
+    """An RGB frame from an image file (PNG or JPEG; BGR on disk, as OpenCV writes)."""
+    if not Path(path).is_file():
+        raise TactileImageError(f"{path}: no such image")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise TactileImageError(f"{path}: not an image OpenCV can read")
+    return TactileFrame(np.ascontiguousarray(bgr[:, :, ::-1]), mm_per_pixel, 0.0, kind)
+
+
+def frame_scale(cell: CellConfig, calibration: Path | None, given: float | None):
+    """``(mm per pixel, where it came from)``; an error when nothing says."""
+    if given is not None:
+        return given, "given"
+    if calibration is not None:
+        return read_identity(calibration).mm_per_pixel, "calibration"
+    sensor = registry.load("sensor", cell.sensor.plugin)
+    scale = sensor.frame_scale_mm(dict(cell.sensor.params))
+    if scale is None:
+        raise CellError(
+            f"the {cell.sensor.plugin} sensor does not say its pixel size: give --mm-per-pixel"
+        )
+    return scale, f"sensor {cell.sensor.plugin}"
+
+
+def estimator_settings(cell: CellConfig, calibration: Path | None) -> tuple[str, dict]:
+    """The estimator plugin and params to use: the cell's, on ``calibration`` if given."""
+    params = dict(cell.estimator.params)
+    if calibration is None:
+        return cell.estimator.plugin, params
+    if cell.estimator.plugin != "touch2insert":
+        raise CellError(f"--calibration is for the touch2insert estimator, the cell has "
+                        f"{cell.estimator.plugin!r}")  # fmt: skip
+    params.pop("gradient_model", None)
+    params.pop("weights", None)
+    params["calibration"] = str(calibration)
+    return "touch2insert", params
+
+
+def estimate_files(
+    peg: Path,
+    hole: Path,
+    background: Path,
+    recipe: ConnectorRecipe,
+    cell: CellConfig,
+    calibration: Path | None = None,
+    mm_per_pixel: float | None = None,
+) -> FileEstimate:
+    """The estimate of the hole's pose from three image files (module doc)."""
+    scale, scale_from = frame_scale(cell, calibration, mm_per_pixel)
+    frames = [read_frame(peg, "peg", scale), read_frame(hole, "hole", scale),
+              read_frame(background, None, scale)]  # fmt: skip
+    shapes = {f.image.shape for f in frames}
+    if len(shapes) != 1:
+        paths = (peg, hole, background)
+        sizes = ", ".join(f"{p} {f.image.shape[1]}×{f.image.shape[0]}"
+                          for p, f in zip(paths, frames, strict=True))  # fmt: skip
+        raise TactileImageError(f"the three frames must be one size: {sizes}")
+    name, params = estimator_settings(cell, calibration)
+    estimator = registry.load("estimator", name)(dict(params), PluginContext(recipe, 0, None))
+    try:
+        estimator.connect()
+        if hasattr(estimator, "prepare"):  # as the cell does, once it has the background
+            estimator.prepare(frames[2])
+        estimate = estimator.estimate(*frames)
+    finally:
+        estimator.close()
+    why, _ = retouch_reason(estimate, recipe.process)
+    return FileEstimate(estimate, name, params, scale, scale_from, why)

@@ -1,0 +1,135 @@
+"""The out-of-domain gate: is a frame like the frames a gradient model was calibrated on?
+
+A model maps colour differences from the background to gradients; it knows only the
+sensor it was calibrated on. Each calibration (shipped or made with ``cell calibrate
+--from``) records what its frames looked like (:func:`domain_statistics`); before an
+estimate, the background and the touch frames are compared with that record and, where
+they lie outside it, the estimate is refused with the reason (:func:`domain_problems`):
+
+- **background**: its brightness per channel (another sensor's LEDs, gain or exposure),
+  and its shading over a coarse grid (another camera's vignetting, another gel);
+- **contact colour**: the share of each channel in the contact's mean absolute difference
+  from the background (another LED set answers a slope with other colours);
+- **contact contrast**: the strongest difference in the frame, against the range the
+  calibration's presses spanned (a faint or a saturated touch).
+
+Images are RGB uint8 (H, W, 3); differences in grey levels summed over the channels.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cell.calibration import identity_path, read_identity
+
+#: a background channel mean this far (relative) from the calibration's is another sensor
+BACKGROUND_TOLERANCE = 0.12
+#: the coarse grid of the shading profile, and how far (relative to the frame's mean) a cell
+#: may differ from the calibration's
+GRID = 4
+SHADING_TOLERANCE = 0.08
+#: how far (L1 of the three channel shares) the contact's colour may lie from the calibration's
+COLOUR_TOLERANCE = 0.15
+#: the strongest difference may be this far below the calibration's weakest press (p5), or
+#: above its strongest (p95)
+CONTRAST_RANGE = (0.2, 3.0)
+#: a pixel is contact where its summed difference exceeds this many noise sigmas
+CONTACT_SIGMAS = 6.0
+
+
+def shading_grid(background: np.ndarray) -> np.ndarray:
+    """The background's brightness over a GRID×GRID grid, relative to its mean (GRID²,)."""
+    grey = background.astype(np.float32).mean(axis=2)
+    h, w = grey.shape
+    cells = grey[: h // GRID * GRID, : w // GRID * GRID].reshape(GRID, h // GRID, GRID, w // GRID)
+    means = cells.mean(axis=(1, 3)).ravel()
+    return means / max(float(grey.mean()), 1e-6)
+
+
+def _difference(image: np.ndarray, background: np.ndarray) -> np.ndarray:
+    return image.astype(np.float32) - background.astype(np.float32)
+
+
+def contact_pixels(diff: np.ndarray) -> np.ndarray:
+    """Where a frame's summed |difference| stands above its noise (robust sigma)."""
+    total = np.abs(diff).sum(axis=2)
+    sigma = float(np.median(np.abs(total - np.median(total)))) * 1.4826 + 1e-6
+    return total > np.median(total) + CONTACT_SIGMAS * sigma
+
+
+def colour_shares(diff: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """Each channel's share (3,) of the mean |difference| over ``where``."""
+    mean_abs = np.abs(diff[where]).mean(axis=0) if where.any() else np.zeros(3)
+    return mean_abs / max(float(mean_abs.sum()), 1e-6)
+
+
+def domain_statistics(background: np.ndarray, presses: list[np.ndarray]) -> dict[str, Any]:
+    """What a calibration's frames looked like: its background and its presses."""
+    shares, peaks = [], []
+    for image in presses:
+        diff = _difference(image, background)
+        where = contact_pixels(diff)
+        shares.append(colour_shares(diff, where))
+        peaks.append(float(np.abs(diff).sum(axis=2).max()))
+    return {
+        "background_mean_rgb": background.reshape(-1, 3).mean(axis=0).round(2).tolist(),
+        "background_shading": shading_grid(background).round(4).tolist(),
+        "contact_colour_shares": np.mean(shares, axis=0).round(4).tolist(),
+        "contact_peak_p5_p50_p95": np.percentile(peaks, [5, 50, 95]).round(1).tolist(),
+    }
+
+
+def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.ndarray,
+                    what: str) -> list[str]:  # fmt: skip
+    """Why ``frame`` (the ``what`` touch) and its background lie outside ``domain``
+    ([] when they do not): one sentence per check that fails."""
+    problems = []
+    want = np.asarray(domain["background_mean_rgb"])
+    have = background.reshape(-1, 3).mean(axis=0)
+    off = np.abs(have - want) / np.maximum(want, 1.0)
+    if (off > BACKGROUND_TOLERANCE).any():
+        c = int(np.argmax(off))
+        problems.append(
+            f"the background's {'RGB'[c]} brightness {have[c]:.0f} is {off[c]:.0%} from the "
+            f"calibration's {want[c]:.0f} (another sensor, LEDs or exposure)"
+        )
+    shading = np.abs(shading_grid(background) - np.asarray(domain["background_shading"]))
+    if shading.max() > SHADING_TOLERANCE:
+        problems.append(
+            f"the background's shading differs from the calibration's by {shading.max():.0%} "
+            "of its brightness (another camera, gel or lighting)"
+        )
+    diff = _difference(frame, background)
+    where = contact_pixels(diff)
+    shares = colour_shares(diff, where)
+    distance = float(np.abs(shares - np.asarray(domain["contact_colour_shares"])).sum())
+    if where.sum() >= 50 and distance > COLOUR_TOLERANCE:
+        problems.append(
+            f"the {what} contact's colours (R, G, B shares {shares.round(2).tolist()}) are not "
+            f"the calibration's {domain['contact_colour_shares']} (other LEDs or camera)"
+        )
+    p5, _, p95 = domain["contact_peak_p5_p50_p95"]
+    peak = float(np.abs(diff).sum(axis=2).max())
+    if peak < CONTRAST_RANGE[0] * p5 or peak > CONTRAST_RANGE[1] * p95:
+        problems.append(
+            f"the {what} contact's strongest difference {peak:.0f} grey levels is outside what "
+            f"the calibration covered ({p5:.0f}–{p95:.0f})"
+        )
+    return problems
+
+
+#: the statistics a domain record must hold for the gate
+DOMAIN_KEYS = ("background_mean_rgb", "background_shading", "contact_colour_shares",
+               "contact_peak_p5_p50_p95")  # fmt: skip
+
+
+def model_domain(weights: Path) -> dict[str, Any] | None:
+    """The domain record in the identity beside ``weights``; None when the weights have no
+    identity (weights made before identities, or by hand): the gate is then off."""
+    if not identity_path(weights).is_file():
+        return None
+    frames = read_identity(weights).frames
+    return frames if all(k in frames for k in DOMAIN_KEYS) else None

@@ -1,0 +1,82 @@
+"""``cell estimate``: image files give the estimate the cell logged for the same frames, bit
+for bit; files that cannot be frames are one error naming the file."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import pytest
+from typer.testing import CliRunner
+
+from cell.cli import app
+from tests.conftest import SIM_CELL
+
+
+@pytest.fixture(scope="module")
+def logged_frames_as_files(tmp_path_factory):
+    """One simulated cycle of usb_c; its logged frames written as PNG files, and the
+    logged estimate."""
+    from cell.logs import topics
+    from cell.logs.read import read_log
+    from cell.logs.replay import logged_frames
+
+    folder = tmp_path_factory.mktemp("estimate")
+    result = CliRunner().invoke(app, ["run", "usb_c", "--cycles", "1", "--seed", "3",
+                                      "--log-dir", str(folder / "logs")])  # fmt: skip
+    assert result.exit_code in (0, 1), result.output
+    log = read_log(next((folder / "logs").glob("*.mcap")))
+    files = {}
+    for kind, frame in logged_frames(log).items():
+        files[kind] = folder / f"{kind}.png"
+        cv2.imwrite(str(files[kind]), frame.image[:, :, ::-1])
+    return files, log.topic(topics.ESTIMATE)[-1].json()
+
+
+def _estimate(files, *extra):
+    args = [
+        "estimate",
+        "--recipe",
+        "usb_c",
+        "--cell",
+        str(SIM_CELL),
+        "--peg",
+        str(files["peg"]),
+        "--hole",
+        str(files["hole"]),
+        "--background",
+        str(files["background"]),
+        *extra,
+    ]
+    return CliRunner().invoke(app, args)  # fmt: skip
+
+
+def test_cell_estimate_on_the_logged_frames_is_the_logged_estimate(logged_frames_as_files):
+    files, logged = logged_frames_as_files
+    result = _estimate(files, "--json")
+    assert result.exit_code in (0, 1), result.output
+    doc = json.loads(result.stdout)
+    assert doc["T_sp_sh"] == logged["T_sp_sh"]  # bit for bit: the same floats
+    assert doc["confidence"] == logged["confidence"] and doc["margin"] == logged["margin"]
+    assert doc["scale_from"] == "sensor taxim_sim" and doc["mm_per_pixel"] == 18.88 / 320
+    assert (result.exit_code == 1) == (doc["cell_would"] == "re-touch")
+
+
+def test_a_missing_or_unreadable_frame_is_one_error_naming_it(logged_frames_as_files, tmp_path):
+    files, _ = logged_frames_as_files
+    missing = {**files, "hole": tmp_path / "nope.png"}
+    result = _estimate(missing)
+    assert result.exit_code == 2 and "nope.png: no such image" in result.output
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"\x89PNG but not really")
+    result = _estimate({**files, "peg": junk})
+    assert result.exit_code == 2 and "junk.png: not an image" in result.output
+
+
+def test_frames_of_different_sizes_are_refused(logged_frames_as_files, tmp_path):
+    files, _ = logged_frames_as_files
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.imread(str(files["hole"]))[:200])
+    result = _estimate({**files, "hole": small})
+    assert result.exit_code == 2 and "must be one size" in result.output
+    assert "small.png 320×200" in result.output

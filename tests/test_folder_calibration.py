@@ -1,0 +1,110 @@
+"""Calibrating a sensor from its own ball presses (``cell calibrate --from``), on presses of
+"another sensor" this project renders (bench/other_sensor.py), written in the GelSight SDK's
+layout: labels found automatically, a held-out MAE, an identity beside the weights, the
+shipped weights never touched, and a calibration the estimator checks before it uses it."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cell.cli import app
+from plugins.estimator.gradient_models import WEIGHTS_DIR
+
+#: the scale the other sensor's presses are rendered at (Taxim's Mini at 240×320)
+RENDER_MM_PER_PX = 18.88 / 320
+
+
+@pytest.fixture(scope="module")
+def other_sensor_presses(tmp_path_factory):
+    from bench.other_sensor import write_ball_presses
+
+    return write_ball_presses(tmp_path_factory.mktemp("calib"), count=12, seed=5)
+
+
+def _shipped_hashes() -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in WEIGHTS_DIR.glob("*.npz")}
+
+
+def test_automatic_labels_find_the_presses_the_rig_made(other_sensor_presses):
+    from plugins.estimator.calibration_folder import read_folder
+    from plugins.estimator.folder_calibration import label_presses
+
+    truth = json.loads((other_sensor_presses / "bench-truth.json").read_text())["presses"]
+    labelled, unsure = label_presses(read_folder(other_sensor_presses))
+    assert len(labelled) + len(unsure) == 12 and len(labelled) >= 10
+    where = {t["reldir"]: t["centre_px"] for t in truth}
+    offsets = [np.hypot(p.label.x_px - where[p.press.reldir][0],
+                        p.label.y_px - where[p.press.reldir][1]) for p in labelled]  # fmt: skip
+    assert np.median(offsets) < 3.0, offsets
+
+
+def test_calibrate_from_an_sdk_folder_writes_weights_and_identity_not_the_shipped(
+    other_sensor_presses, tmp_path
+):
+    from cell.calibration import read_identity
+    from plugins.estimator.gradient_models import load_model
+
+    before = _shipped_hashes()
+    out = tmp_path / "sensor-A.npz"
+    result = CliRunner().invoke(app, ["calibrate", "--from", str(other_sensor_presses), "--model",
+                                      "lut", "--mm-per-pixel", str(RENDER_MM_PER_PX), "--serial",
+                                      "GSM-0042", "--out", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "held out" in result.output and "automatically" in result.output
+    identity = read_identity(out)
+    assert identity.sensor_serial == "GSM-0042" and identity.model == "lut"
+    assert identity.presses_held_out >= 1 and identity.presses_trained >= 8
+    assert 0.0 < identity.held_out_mae < 0.5 and np.isfinite(identity.train_mae)
+    assert identity.mm_per_pixel == RENDER_MM_PER_PX and identity.age_days() < 1.0
+    assert set(identity.frames) >= {"background_mean_rgb", "contact_colour_shares"}
+    gx, _ = load_model("lut", out).predict(np.zeros((240, 320, 3), np.uint8),
+                                           np.zeros((240, 320, 3), np.uint8))  # fmt: skip
+    assert np.isfinite(gx).all()
+    assert _shipped_hashes() == before
+
+
+def test_the_shipped_weights_are_written_only_when_asked():
+    result = CliRunner().invoke(app, ["calibrate", "--model", "mlp", "--out",
+                                      str(WEIGHTS_DIR / "mlp.npz")])  # fmt: skip
+    assert result.exit_code == 2 and "--overwrite-shipped" in result.output
+
+
+def test_a_calibration_without_identity_or_of_another_model_is_refused_by_the_config(tmp_path):
+    from cell.params import params_problems
+    from plugins.estimator.settings import Touch2InsertParams
+
+    weights = tmp_path / "x.npz"
+    weights.write_bytes(b"")
+    problems = params_problems(Touch2InsertParams, {"calibration": str(weights)})
+    assert problems and "x.json: no calibration identity" in problems[0]
+    (tmp_path / "x.json").write_text(json.dumps({"model": "lut"}))
+    problems = params_problems(Touch2InsertParams, {"calibration": str(weights)})
+    assert problems and "x.json" in problems[0]
+    assert params_problems(Touch2InsertParams, {"calibration": str(tmp_path / "none.npz")})
+
+
+def test_frames_at_another_scale_than_the_calibration_are_refused(
+    other_sensor_presses, tmp_path, recipes
+):
+    from cell.contracts import PluginContext, TactileFrame
+    from cell.errors import EstimationError
+    from plugins.estimator.calibration_folder import read_folder
+    from plugins.estimator.folder_calibration import calibrate_folder
+    from plugins.estimator.touch2insert import Touch2InsertEstimator
+
+    done = calibrate_folder(read_folder(other_sensor_presses), "lut", RENDER_MM_PER_PX)
+    weights = tmp_path / "lut-a.npz"
+    done.model.save(weights)
+    done.identity.write(weights)
+    params = {"calibration": str(weights), "threads": 1}
+    estimator = Touch2InsertEstimator(params, PluginContext(recipes["usb_c"], 0, None))
+    assert estimator.health()["calibration"]["mm_per_pixel"] == RENDER_MM_PER_PX
+    image = np.zeros((240, 320, 3), np.uint8)
+    frames = [TactileFrame(image, 0.0634, 0.0, kind) for kind in ("peg", "hole", None)]
+    with pytest.raises(EstimationError, match="0.0634 mm/px, but the calibration .* is for 0.059"):
+        estimator.estimate(*frames)
