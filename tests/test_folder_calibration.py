@@ -40,7 +40,7 @@ def test_automatic_labels_find_the_presses_the_rig_made(other_sensor_presses):
     where = {t["reldir"]: t["centre_px"] for t in truth}
     offsets = [np.hypot(p.label.x_px - where[p.press.reldir][0],
                         p.label.y_px - where[p.press.reldir][1]) for p in labelled]  # fmt: skip
-    assert np.median(offsets) < 3.0, offsets
+    assert np.median(offsets) < 2.0 and max(offsets) < 6.0, offsets
 
 
 def test_calibrate_from_an_sdk_folder_writes_weights_and_identity_not_the_shipped(
@@ -61,7 +61,7 @@ def test_calibrate_from_an_sdk_folder_writes_weights_and_identity_not_the_shippe
     assert identity.presses_held_out >= 1 and identity.presses_trained >= 8
     assert 0.0 < identity.held_out_mae < 0.5 and np.isfinite(identity.train_mae)
     assert identity.mm_per_pixel == RENDER_MM_PER_PX and identity.age_days() < 1.0
-    assert set(identity.frames) >= {"background_mean_rgb", "contact_colour_shares"}
+    assert set(identity.frames) >= {"background_mean_rgb", "contact_colour_bins"}
     gx, _ = load_model("lut", out).predict(np.zeros((240, 320, 3), np.uint8),
                                            np.zeros((240, 320, 3), np.uint8))  # fmt: skip
     assert np.isfinite(gx).all()

@@ -287,6 +287,54 @@ def bench_executors(
     _bench_report(table, out_dir, "executors", json_out, {"seed": seed, "poses": poses})
 
 
+@bench_app.command("sensor")
+def bench_sensor(
+    connector: list[str] = CONNECTOR_OPTION,
+    recipe: list[str] = RECIPE_OPTION,
+    poses: int = typer.Option(64, min=1, max=512, help="poses of the paper's grid per connector"),
+    seed: int = typer.Option(1000, help="sensor-noise seed of the touch datasets"),
+    presses: int = typer.Option(50, min=5, help="ball presses of the other sensor"),
+    press_seed: int = typer.Option(0, help="seed of the presses, the split and the training"),
+    model: list[str] = typer.Option(["mlp", "lut"], help="models to calibrate (lut, mlp)"),
+    work: Path = typer.Option(
+        Path("logs/bench-sensor"), help="where the presses (SDK layout) and the weights go"
+    ),
+    out_dir: Path | None = typer.Option(None, "--out", help="write Markdown and CSV"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document per table"),
+) -> None:
+    """Another sensor (bench/other_sensor.py): calibrate it from its own ball presses
+    (cell calibrate --from's pipeline), then Table I on its touches with the shipped models
+    (the domain gate should refuse) and with the calibration."""
+    from bench.sensor_transfer import calibrations, estimation_rows
+
+    bad = [m for m in model if m not in ("lut", "mlp")]
+    if bad:
+        _fail(f"--model {bad[0]!r}: ball presses calibrate lut or mlp")
+    _, recipes = _bench_recipes(connector, recipe)
+    folder = work / f"presses-{presses}-seed-{press_seed}"
+    try:
+        calib, weights = calibrations(folder, model, presses, press_seed, work, err.print)
+    except CellError as exc:
+        _fail(str(exc))
+    datasets = _datasets(recipes, poses, seed)
+    with _bar("estimates", len(datasets) * poses * 3 * len(model)) as advance:
+        table = estimation_rows(datasets, model, weights, advance)
+    meta = {"seed": seed, "poses": poses, "presses": presses}
+    if json_out:  # one document with both tables
+        from bench.evaluation import write_outputs
+        from cell import __version__
+
+        for t, stem in ((calib, "sensor-calibration"), (table, "sensor-estimation")):
+            if out_dir:
+                write_outputs(t, out_dir, stem)
+        doc = {"software": f"touch2insert {__version__}", **meta,
+               "calibration": calib.as_json(), "estimation": table.as_json()}  # fmt: skip
+        sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
+        return
+    _bench_report(calib, out_dir, "sensor-calibration", False, meta)
+    _bench_report(table, out_dir, "sensor-estimation", False, meta)
+
+
 @bench_app.command("insertion")
 def bench_insertion(
     connector: list[str] = CONNECTOR_OPTION,

@@ -8,8 +8,10 @@ they lie outside it, the estimate is refused with the reason (:func:`domain_prob
 
 - **background**: its brightness per channel (another sensor's LEDs, gain or exposure),
   and its shading over a coarse grid (another camera's vignetting, another gel);
-- **contact colour**: the share of each channel in the contact's mean absolute difference
-  from the background (another LED set answers a slope with other colours);
+- **contact colour**: the share of the contact's pixels whose colour difference from the
+  background (a point in RGB, binned) none of the calibration's presses showed: another
+  LED set or camera answers a slope with other colours (a ball shows every slope direction,
+  so a part's colours lie among a ball's on the same sensor);
 - **contact contrast**: the strongest difference in the frame, against the range the
   calibration's presses spanned (a faint or a saturated touch).
 
@@ -31,8 +33,12 @@ BACKGROUND_TOLERANCE = 0.12
 #: may differ from the calibration's
 GRID = 4
 SHADING_TOLERANCE = 0.08
-#: how far (L1 of the three channel shares) the contact's colour may lie from the calibration's
-COLOUR_TOLERANCE = 0.15
+#: colour differences are binned per channel in bins this wide (grey levels), from −BIN_RANGE
+COLOUR_BIN = 8
+BIN_RANGE = 256
+#: the share of a frame's contact pixels whose colour bin (or a neighbour) the calibration never
+#: showed, above which the frame is refused
+UNSEEN_COLOUR_TOLERANCE = 0.15
 #: the strongest difference may be this far below the calibration's weakest press (p5), or
 #: above its strongest (p95)
 CONTRAST_RANGE = (0.2, 3.0)
@@ -60,25 +66,47 @@ def contact_pixels(diff: np.ndarray) -> np.ndarray:
     return total > np.median(total) + CONTACT_SIGMAS * sigma
 
 
-def colour_shares(diff: np.ndarray, where: np.ndarray) -> np.ndarray:
-    """Each channel's share (3,) of the mean |difference| over ``where``."""
-    mean_abs = np.abs(diff[where]).mean(axis=0) if where.any() else np.zeros(3)
-    return mean_abs / max(float(mean_abs.sum()), 1e-6)
+def colour_bins(diff: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """The colour bin (one int per pixel) of each difference in ``where``."""
+    per_side = 2 * BIN_RANGE // COLOUR_BIN
+    q = np.clip((diff[where] + BIN_RANGE) // COLOUR_BIN, 0, per_side - 1).astype(np.int64)
+    return (q[:, 0] * per_side + q[:, 1]) * per_side + q[:, 2]
+
+
+def _with_neighbours(bins: np.ndarray) -> np.ndarray:
+    """``bins`` and every bin next to one of them (the 27-neighbourhood), sorted unique."""
+    per_side = 2 * BIN_RANGE // COLOUR_BIN
+    r, g, b = bins // per_side**2, (bins // per_side) % per_side, bins % per_side
+    out = []
+    for dr in (-1, 0, 1):
+        for dg in (-1, 0, 1):
+            for db in (-1, 0, 1):
+                rr, gg, bb = r + dr, g + dg, b + db
+                ok = (rr >= 0) & (gg >= 0) & (bb >= 0) & (rr < per_side) & (gg < per_side)
+                ok &= bb < per_side
+                out.append(((rr * per_side + gg) * per_side + bb)[ok])
+    return np.unique(np.concatenate(out))
 
 
 def domain_statistics(background: np.ndarray, presses: list[np.ndarray]) -> dict[str, Any]:
     """What a calibration's frames looked like: its background and its presses."""
-    shares, peaks = [], []
+    bins, peaks = [], []
     for image in presses:
         diff = _difference(image, background)
-        where = contact_pixels(diff)
-        shares.append(colour_shares(diff, where))
+        bins.append(colour_bins(diff, contact_pixels(diff)))
         peaks.append(float(np.abs(diff).sum(axis=2).max()))
     return {
-        "background_mean_rgb": background.reshape(-1, 3).mean(axis=0).round(2).tolist(),
-        "background_shading": shading_grid(background).round(4).tolist(),
-        "contact_colour_shares": np.mean(shares, axis=0).round(4).tolist(),
-        "contact_peak_p5_p50_p95": np.percentile(peaks, [5, 50, 95]).round(1).tolist(),
+        "background_mean_rgb": background.reshape(-1, 3)
+        .astype(float)
+        .mean(axis=0)
+        .round(2)
+        .tolist(),
+        "background_shading": shading_grid(background).astype(float).round(4).tolist(),
+        "contact_colour_bins": np.unique(np.concatenate(bins)).tolist(),
+        "contact_peak_p5_p50_p95": np.percentile(peaks, [5, 50, 95])
+        .astype(float)
+        .round(1)
+        .tolist(),
     }
 
 
@@ -104,13 +132,14 @@ def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.nd
         )
     diff = _difference(frame, background)
     where = contact_pixels(diff)
-    shares = colour_shares(diff, where)
-    distance = float(np.abs(shares - np.asarray(domain["contact_colour_shares"])).sum())
-    if where.sum() >= 50 and distance > COLOUR_TOLERANCE:
-        problems.append(
-            f"the {what} contact's colours (R, G, B shares {shares.round(2).tolist()}) are not "
-            f"the calibration's {domain['contact_colour_shares']} (other LEDs or camera)"
-        )
+    if where.sum() >= 50:
+        seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))
+        unseen = float(np.mean(~np.isin(colour_bins(diff, where), seen)))
+        if unseen > UNSEEN_COLOUR_TOLERANCE:
+            problems.append(
+                f"{unseen:.0%} of the {what} contact's pixels have colours the calibration's "
+                "presses never showed (other LEDs, camera or gel)"
+            )
     p5, _, p95 = domain["contact_peak_p5_p50_p95"]
     peak = float(np.abs(diff).sum(axis=2).max())
     if peak < CONTRAST_RANGE[0] * p5 or peak > CONTRAST_RANGE[1] * p95:
@@ -122,7 +151,7 @@ def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.nd
 
 
 #: the statistics a domain record must hold for the gate
-DOMAIN_KEYS = ("background_mean_rgb", "background_shading", "contact_colour_shares",
+DOMAIN_KEYS = ("background_mean_rgb", "background_shading", "contact_colour_bins",
                "contact_peak_p5_p50_p95")  # fmt: skip
 
 

@@ -25,7 +25,8 @@ class Touch2InsertParams(PluginParams):
     gradient_model: Literal[GRADIENT_MODELS] = "cnn"  # type: ignore[valid-type]  # gradient_models
     weights: str | None = None  # a weights file instead of the shipped one
     #: a sensor's calibration (``cell calibrate --from``): its weights file, whose identity
-    #: (``.json`` beside it) names the model; instead of ``weights``
+    #: (``.json`` beside it) names the model (``gradient_model`` need not be given; if it is,
+    #: it must agree); instead of ``weights``
     calibration: str | None = None
     #: refuse frames unlike those the model was calibrated on (plugins/estimator/domain_gate.py;
     #: needs the weights' identity, which the shipped weights and every calibration have)
@@ -66,12 +67,14 @@ class Touch2InsertParams(PluginParams):
                 f"gradient_model {self.gradient_model!r} but the calibration is a "
                 f"{identity.model!r} model"
             )
-        self.gradient_model = identity.model
+        if self.precision == "bfloat16" and identity.model not in BFLOAT16_MODELS:
+            raise ValueError(f"precision bfloat16 is not for the calibration's {identity.model!r}")
         return self
 
     @model_validator(mode="after")
     def _bfloat16_only_where_it_was_measured(self) -> Touch2InsertParams:
-        if self.precision == "bfloat16" and self.gradient_model not in BFLOAT16_MODELS:
+        if (self.precision == "bfloat16" and self.gradient_model not in BFLOAT16_MODELS
+                and self.calibration is None):  # fmt: skip
             raise ValueError(
                 f"precision bfloat16 is for {sorted(BFLOAT16_MODELS)}, not {self.gradient_model!r}"
             )

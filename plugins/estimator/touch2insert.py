@@ -111,8 +111,8 @@ class Touch2InsertEstimator(Estimator):
     def __init__(self, params: dict[str, Any], context: PluginContext):
         p = parse_params("touch2insert", Touch2InsertParams, params)
         self.recipe = context.recipe
-        self.model_name = p.gradient_model
         self.calibration = read_identity(Path(p.calibration)) if p.calibration else None
+        self.model_name = self.calibration.model if self.calibration else p.gradient_model
         self.calibration_file = p.calibration
         weights = p.calibration or p.weights
         self.reconstructor = Reconstructor(
