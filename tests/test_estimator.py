@@ -370,12 +370,17 @@ def test_a_brightness_drift_between_background_and_touches_is_corrected(recipes)
         Touch2InsertEstimator({"illumination_correction": "yes"}, PluginContext(recipe, 0))
 
 
-def test_estimator_without_contact_raises(recipes):
+def test_estimator_without_contact_raises_saying_why(recipes):
     recipe = recipes["usb_c"]
-    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
     bg = TactileFrame(no_contact_image(), MM_PER_PIXEL, 0.0)
+    untouched = TactileFrame(bg.image, MM_PER_PIXEL, 0.0, "peg")
+    gated = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    assert gated.health()["domain_gate"] == "on"  # the shipped weights have an identity
+    with pytest.raises(EstimationError, match="the peg frame's strongest difference 0 grey"):
+        gated.estimate(untouched, untouched, bg)
+    ungated = Touch2InsertEstimator({"domain_gate": False}, PluginContext(recipe, 0))
     with pytest.raises(EstimationError, match="peg points"):
-        estimator.estimate(bg, bg, bg)
+        ungated.estimate(untouched, untouched, bg)
 
 
 def test_estimator_rejects_unknown_params(recipes):

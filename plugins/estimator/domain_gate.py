@@ -144,8 +144,9 @@ def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.nd
     peak = float(np.abs(diff).sum(axis=2).max())
     if peak < CONTRAST_RANGE[0] * p5 or peak > CONTRAST_RANGE[1] * p95:
         problems.append(
-            f"the {what} contact's strongest difference {peak:.0f} grey levels is outside what "
-            f"the calibration covered ({p5:.0f}–{p95:.0f})"
+            f"the {what} frame's strongest difference {peak:.0f} grey levels from the "
+            f"background is outside what the calibration's presses covered ({p5:.0f}–{p95:.0f}"
+            f"; {'no contact, or too light a press' if peak < p5 else 'saturated'})"
         )
     return problems
 

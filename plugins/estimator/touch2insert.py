@@ -357,7 +357,7 @@ class Touch2InsertEstimator(Estimator):
             image = frame.image
             if self.reconstructor.illumination_correction:
                 image = match_illumination(image, background.image)  # as the model reads it
-            problems += domain_problems(self.domain, image, background.image, frame.kind)
+            problems += domain_problems(self.domain, image, background.image, frame.kind or "touch")
         if problems:
             unique = list(dict.fromkeys(problems))
             raise EstimationError("frames outside the calibration's domain: " + "; ".join(unique))
