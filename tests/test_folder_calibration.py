@@ -103,7 +103,9 @@ def test_frames_at_another_scale_than_the_calibration_are_refused(
     done.identity.write(weights)
     params = {"calibration": str(weights), "threads": 1}
     estimator = Touch2InsertEstimator(params, PluginContext(recipes["usb_c"], 0, None))
-    assert estimator.health()["calibration"]["mm_per_pixel"] == RENDER_MM_PER_PX
+    health = estimator.health()
+    assert health["calibration_mm_per_pixel"] == RENDER_MM_PER_PX
+    assert health["calibration"] == str(weights) and health["calibration_age_days"] < 1.0
     image = np.zeros((240, 320, 3), np.uint8)
     frames = [TactileFrame(image, 0.0634, 0.0, kind) for kind in ("peg", "hole", None)]
     with pytest.raises(EstimationError, match="0.0634 mm/px, but the calibration .* is for 0.059"):

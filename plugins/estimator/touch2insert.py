@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cell.calibration import read_identity
+from cell.calibration import identity_path, read_identity
 from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame
 from cell.errors import EstimationError
 from cell.geometry import SE2, wrap_deg
@@ -122,6 +122,11 @@ class Touch2InsertEstimator(Estimator):
         weights_file = Path(weights) if weights else WEIGHTS_DIR / f"{self.model_name}.npz"
         #: what the model's calibration frames looked like (None: no gate)
         self.domain = model_domain(weights_file) if p.domain_gate else None
+        #: the identity of the weights in use (a calibration's, the shipped ones'), if any
+        self.weights_file = weights_file
+        self.identity = self.calibration or (
+            read_identity(weights_file) if identity_path(weights_file).is_file() else None
+        )
         self.threads = p.threads
         self.reconstructor.model.threads = max(1, self.threads // 2)
         self.precision = p.precision
@@ -155,16 +160,16 @@ class Touch2InsertEstimator(Estimator):
             "precision": self.precision,
             "illumination_correction": self.reconstructor.illumination_correction,
         }
-        if self.calibration is not None:
-            c = self.calibration
-            out["calibration"] = {
-                "file": self.calibration_file,
-                "sensor_serial": c.sensor_serial,
-                "created": c.created,
-                "age_days": round(c.age_days(), 1),
-                "mm_per_pixel": c.mm_per_pixel,
-                "held_out_mae": c.held_out_mae,
-            }
+        if self.identity is not None:
+            c = self.identity
+            out.update({
+                "calibration": str(self.weights_file),
+                "calibration_sensor": c.sensor_serial,
+                "calibration_created": c.created,
+                "calibration_age_days": round(c.age_days(), 1),
+                "calibration_mm_per_pixel": c.mm_per_pixel,
+                "calibration_held_out_mae": round(c.held_out_mae, 4),
+            })  # fmt: skip
         return out
 
     def prepare(self, background: TactileFrame) -> None:
