@@ -19,6 +19,7 @@ import hashlib
 import itertools
 import json
 import os
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -187,7 +188,9 @@ def touch_dataset(
         np.stack(gels),
     )
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    # a name of its own per writer: two processes (or Ray workers) rendering the same set
+    # must not rename each other's half-written file
+    tmp = path.with_suffix(f".{os.getpid()}-{threading.get_ident()}.tmp.npz")
     np.savez_compressed(
         tmp,
         background=ds.background_clean,

@@ -190,6 +190,37 @@ def test_grid_subsample_keeps_one_mean_point_per_occupied_cell(rng):
         assert np.allclose(p, expected[tuple(np.floor(p / 0.5).astype(int))])
 
 
+def test_fill_enclosed_fills_a_rings_void_but_not_an_open_notch(rng):
+    cell = 0.12
+    grid = (np.stack(np.meshgrid(np.arange(-20, 20), np.arange(-10, 10)), -1).reshape(-1, 2)
+            + 0.5) * cell  # fmt: skip
+    ring = grid[(np.abs(grid[:, 0]) > 1.0) | (np.abs(grid[:, 1]) > 0.5)]  # a void inside
+    filled = filtering.fill_enclosed(ring, cell)
+    assert len(filled) == len(grid)
+    assert {tuple(np.round(p / cell - 0.5)) for p in filled} == {
+        tuple(np.round(p / cell - 0.5)) for p in grid
+    }
+    notch = grid[~((grid[:, 0] > 0.5) & (np.abs(grid[:, 1]) < 0.5))]  # open to one side
+    assert len(filtering.fill_enclosed(notch, cell)) == len(notch)
+
+
+def test_a_plugs_mouth_does_not_lower_the_per_pixel_models_confidence(recipes):
+    """USB-C's plug is a shell round a mouth (the tongue slot): its touch is a ring, the
+    receptacle's opening is solid. Filled as the recipe's outline is, the per-pixel models
+    are as sure of a centred touch as the recipe asks (before: 0.45–0.55, below 0.6)."""
+    from bench.datasets import touch_dataset
+
+    recipe = recipes["usb_c"]
+    ds = touch_dataset(recipe, [SE2(0.3, -0.2, 30.0), SE2(-0.5, 0.4, 120.0)], 77)
+    bg = ds.background()
+    for model in ("mlp", "lut"):
+        est = Touch2InsertEstimator({"gradient_model": model}, PluginContext(recipe, 0))
+        for i in range(2):
+            found = est.estimate(*ds.frames(i), bg)
+            trans, _ = pose_error(found.T_sp_sh, ds.poses[i], recipe.symmetry)
+            assert found.confidence >= recipe.process.min_confidence and trans < 0.3
+
+
 def test_points_above_is_the_thresholded_pixel_cloud(rng):
     h = rng.normal(size=(24, 32))
     full = filtering.threshold_points(filtering.height_to_points(h, 0.05), 0.5)

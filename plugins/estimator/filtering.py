@@ -278,3 +278,21 @@ def grid_subsample(points: np.ndarray, cell_mm: float) -> np.ndarray:
     sx = np.bincount(cell, weights=points[:, 0])[filled]
     sy = np.bincount(cell, weights=points[:, 1])[filled]
     return np.column_stack([sx, sy]) / counts[filled, None]
+
+
+def fill_enclosed(points: np.ndarray, cell_mm: float) -> np.ndarray:
+    """A thinned cloud (N, 2), mm (one point per ``cell_mm`` square, as
+    :func:`grid_subsample` leaves it) with every empty square it encloses filled by that
+    square's centre: the cross-section without its inner voids."""
+    if len(points) == 0:
+        return points
+    from scipy.ndimage import binary_fill_holes
+
+    keys = np.floor(points / cell_mm).astype(np.int64)
+    low = keys.min(axis=0) - 1
+    image = np.zeros(tuple(keys.max(axis=0) - low + 2), dtype=bool)
+    image[keys[:, 0] - low[0], keys[:, 1] - low[1]] = True
+    voids = np.argwhere(binary_fill_holes(image) & ~image)
+    if len(voids) == 0:
+        return points
+    return np.vstack([points, (voids + low + 0.5) * cell_mm])

@@ -142,7 +142,11 @@ class Touch2InsertEstimator(Estimator):
         self.height_floor_mm = p.height_floor_mm
         # a hole cluster with less than a tenth of the peg's cross-section cannot be the
         # opening (the recipe's outline area in subsampling cells)
-        peg_area_mm2 = float(self.recipe.peg.outline_polygon().area)
+        peg_outline = self.recipe.peg.outline_polygon()
+        peg_area_mm2 = float(peg_outline.area)
+        #: the recipe's peg outline has no inner ring (a ring-shaped peg has)
+        self.peg_outline_solid = not any(g.interiors for g in getattr(peg_outline, "geoms",
+                                                                        [peg_outline]))  # fmt: skip
         self.min_opening_points = int(0.1 * peg_area_mm2 / self.subsample_mm**2)
         # an opening of several pieces: a piece cut by the view is no larger than the whole
         # opening's hull with its lead-in (a background around a finite face is)
@@ -233,7 +237,12 @@ class Touch2InsertEstimator(Estimator):
         """Peg height above the untouched gel (H, W) and its thinned cross-section (N, 2), mm."""
         peg_h = filtering.peg_relative_height(peg_raw, peg.mm_per_pixel, self.level_sigma_mm)
         peg_pts = filtering.points_above(peg_h, peg.mm_per_pixel, self.cut_mm(peg_h, peg))
-        return peg_h, filtering.grid_subsample(peg_pts, self.subsample_mm)
+        peg_pts = filtering.grid_subsample(peg_pts, self.subsample_mm)
+        if self.peg_outline_solid:
+            # a recess in the tip (a plug's mouth) leaves a void the opening does not have:
+            # what must pass the opening is the peg's outline
+            peg_pts = filtering.fill_enclosed(peg_pts, self.subsample_mm)
+        return peg_h, peg_pts
 
     def hole_cloud(self, hole_h: np.ndarray, hole: TactileFrame) -> tuple[np.ndarray, np.ndarray]:
         """The hole's indentation (H, W) as given and its cross-section (N, 2), mm: flipped,
