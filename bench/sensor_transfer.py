@@ -96,6 +96,16 @@ def estimation_rows(datasets: list[TouchDataset], models: list[str], weights: di
             row.update(connector=ds.recipe.name, sensor=sensor, model=label,
                        refused=row["failed"])  # fmt: skip
             table.rows.append({c: row.get(c) for c in ESTIMATION_COLUMNS})
+            table.notes += _refusal_notes(f"{ds.recipe.name}, {sensor}, {label}", errs)
     table.notes.append("refused: the estimator gave no estimate (the domain gate's reason, or "
                        "another); counted as a 10 mm / 180° miss in the means")  # fmt: skip
     return table
+
+
+def _refusal_notes(row: str, errors) -> list[str]:
+    """The refusals' reasons of one row, the commonest first (numbers in them dropped)."""
+    import re
+    from collections import Counter
+
+    why = Counter(re.sub(r"[-\d.]+", "#", e.failed)[:140] for e in errors if e.failed)
+    return [f"{row}: {n} × {reason}" for reason, n in why.most_common(3)]
