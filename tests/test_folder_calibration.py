@@ -110,3 +110,56 @@ def test_frames_at_another_scale_than_the_calibration_are_refused(
     frames = [TactileFrame(image, 0.0634, 0.0, kind) for kind in ("peg", "hole", None)]
     with pytest.raises(EstimationError, match="0.0634 mm/px, but the calibration .* is for 0.059"):
         estimator.estimate(*frames)
+
+
+def _with_blank_press(source, tmp_path):
+    """A copy of the folder with one more press that touched nothing (the background)."""
+    import shutil
+
+    root = tmp_path / "calib"
+    shutil.copytree(source, root)
+    (root / "4.000mm" / "99").mkdir(parents=True)
+    shutil.copy(root / "background.png", root / "4.000mm" / "99" / "gelsight.png")
+    with (root / "catalog.csv").open("a") as f:
+        f.write("4.000mm/99,4\n")
+    return root
+
+
+def _edit(csv_path, reldir, **cells):
+    import csv
+
+    rows = list(csv.DictReader(csv_path.open()))
+    for row in rows:
+        if row["reldir"] == reldir:
+            row.update(cells)
+    with csv_path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def test_unsure_presses_go_to_a_labels_file_and_come_back_as_label_npz(
+    other_sensor_presses, tmp_path
+):
+    root = _with_blank_press(other_sensor_presses, tmp_path)
+    runner = CliRunner()
+    result = runner.invoke(app, ["calibrate", "--from", str(root), "--label-only"])
+    assert result.exit_code == 0, result.output
+    assert "set aside 4.000mm/99: no contact" in result.output
+    csv_path = root / "labels-to-check.csv"
+    assert (root / "labels-to-check.png").is_file()
+    assert "4.000mm/99,,,," in csv_path.read_text()
+    _edit(csv_path, "4.000mm/99", use="maybe")
+    result = runner.invoke(app, ["calibrate", "--from", str(root), "--label-only",
+                                 "--accept-labels", str(csv_path)])  # fmt: skip
+    assert result.exit_code == 2 and "use must be yes or no, not 'maybe'" in result.output
+    _edit(csv_path, "4.000mm/99", use="yes", x_px="160", y_px="120", radius_px="20")
+    result = runner.invoke(app, ["calibrate", "--from", str(root), "--model", "lut",
+                                 "--mm-per-pixel", str(RENDER_MM_PER_PX), "--accept-labels",
+                                 str(csv_path), "--out", str(tmp_path / "w.npz")])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    with np.load(root / "4.000mm" / "99" / "label.npz") as label:
+        assert label["center"].tolist() == [160.0, 120.0] and label["radius"].tolist() == [20.0]
+    reviewed = len(csv_path.read_text().splitlines()) - 1  # every row is use: yes
+    assert f"wrote {reviewed} label.npz" in result.output
+    assert f"{reviewed} labelled by hand" in result.output

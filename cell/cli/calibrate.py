@@ -68,6 +68,18 @@ def calibrate(
         0.0634, min=0.005, max=0.5, help="--from: the sensor's pixel size (GelSight Mini: 0.0634)"
     ),
     serial: str = typer.Option("unknown", help="--from: the sensor's serial, for the identity"),
+    label_only: bool = typer.Option(
+        False,
+        "--label-only",
+        help="--from: label the presses and write the unsure ones out "
+        "for checking (labels-to-check.csv and .png in CALIB_DIR); no training",  # fmt: skip
+    ),
+    accept_labels: Path | None = typer.Option(
+        None,
+        "--accept-labels",
+        help="--from: write the circles of an edited "
+        "labels-to-check.csv as label.npz first",  # fmt: skip
+    ),
     executor: str = EXECUTOR_OPTION,
     address: str | None = ADDRESS_OPTION,
     workers: int | None = WORKERS_OPTION,
@@ -94,8 +106,11 @@ def calibrate(
     path = output or default
     if path.resolve() == shipped_weights.resolve() and not overwrite_shipped:
         _fail(f"--out {path} is the shipped {model} weights: --overwrite-shipped replaces them")
+    if from_dir is None and (label_only or accept_labels):
+        _fail("--label-only and --accept-labels are for --from CALIB_DIR")
     if from_dir is not None:
-        _calibrate_from(from_dir, model, mm_per_pixel, seed, epochs, serial, path)
+        _calibrate_from(from_dir, model, mm_per_pixel, seed, epochs, serial, path,
+                        (label_only, accept_labels))  # fmt: skip
         return
     runner = _executor(executor, address, workers)  # closed once the presses are rendered
     if model == "cnn":
@@ -150,32 +165,62 @@ def _write_simulated_identity(model: str, trained, n: int, seed: int, mae: float
 
 
 def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int, epochs: int,
-                    serial: str, path: Path) -> None:  # fmt: skip
-    """``cell calibrate --from``: label, train, measure on held-out presses, write."""
-    from cell import __version__
+                    serial: str, path: Path, review: tuple[bool, Path | None]) -> None:  # fmt: skip
+    """``cell calibrate --from``: label, train, measure on held-out presses, write; with
+    ``review`` (label only, an edited labels file to accept) the labelling step alone."""
     from cell.errors import CellError
     from plugins.estimator.calibration_folder import read_folder
-    from plugins.estimator.folder_calibration import SCALE_TOLERANCE, calibrate_folder
+    from plugins.estimator.folder_calibration import calibrate_folder, label_presses
+    from plugins.estimator.label_review import accept_review, read_review
 
+    label_only, accepted = review
     try:
         data = read_folder(folder)
+        if accepted is not None:
+            known = {p.reldir for p in data.presses}
+            written = accept_review(folder, read_review(accepted), known)
+            out.print(f"wrote {len(written)} label.npz from {accepted}")
+            data = read_folder(folder)
+        if label_only:
+            labelled, unsure = label_presses(data)
+            _print_labels(folder, len(data.presses), labelled, unsure)
+            return
         done = calibrate_folder(data, model, mm_per_pixel, seed, epochs, serial, log=out.print)
     except (CellError, ValueError) as exc:
         _fail(str(exc))
+    _print_labels(folder, len(data.presses), done.labelled, done.unsure)
+    _report_calibration(done, mm_per_pixel, path)
+
+
+def _print_labels(folder: Path, count: int, labelled, unsure) -> None:
+    """How the presses were labelled; the unsure ones written out for a person to check."""
+    from plugins.estimator.label_review import write_review
+
+    auto = sum(p.source == "auto" for p in labelled)
+    out.print(f"{count} presses: {len(labelled) - auto} labelled by hand, {auto} "
+              f"automatically, {len(unsure)} set aside")  # fmt: skip
+    for u in unsure:
+        out.print(f"  set aside {u.press.reldir}: {u.reason}")
+    if unsure:
+        csv_path, sheet = write_review(folder, unsure)
+        out.print(f"check them on {sheet}, correct {csv_path} (use: yes/no) and run again "
+                  f"with --accept-labels {csv_path}")  # fmt: skip
+
+
+def _report_calibration(done, mm_per_pixel: float, path: Path) -> None:
+    """Print the held-out figures and the scale check; write the weights and identity."""
+    from cell import __version__
+    from plugins.estimator.folder_calibration import SCALE_TOLERANCE
+
     ident = done.identity
     ident.software = f"touch2insert {__version__}"
-    auto = sum(p.source == "auto" for p in done.labelled)
-    out.print(f"{len(data.presses)} presses: {len(done.labelled) - auto} labelled by hand, "
-              f"{auto} automatically, {len(done.unsure)} set aside")  # fmt: skip
-    for u in done.unsure:
-        out.print(f"  set aside {u.press.reldir}: {u.reason} (label it: label.npz)")
     out.print(f"trained on {ident.presses_trained}, held out {ident.presses_held_out}: "
               f"gradient MAE {ident.train_mae:.4f} px/px training, "
               f"{ident.held_out_mae:.4f} px/px held out (contact pixels)")  # fmt: skip
     ratio = ident.recovered_radius_ratio
     out.print(f"ball radius recovered from the held-out gradients: {ratio:.3f} × the declared")
     if abs(ratio - 1.0) > SCALE_TOLERANCE:
-        out.print(f"warning: {abs(ratio - 1) * 100:.1f} % off: labels or --mm-per-pixel "
+        out.print(f"warning: {abs(ratio - 1) * 100:.1f} % off: the labels or --mm-per-pixel "
                   f"({mm_per_pixel}) are wrong; the gradients imply {mm_per_pixel / ratio:.4f} "
                   "mm/px")  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
