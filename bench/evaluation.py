@@ -220,6 +220,8 @@ class PoseError:
     #: whether the cell would insert on this estimate as it stands (no re-touch first); None
     #: for a method that reports no confidence (the baselines)
     trusted: bool | None = None
+    #: the estimate's confidence (None for a method that reports none)
+    confidence: float | None = None
 
     def confidently_wrong(self) -> bool:
         """Trusted, yet off by more than 0.5 mm or 5° (modulo the part's symmetry)."""
@@ -304,12 +306,13 @@ def estimation_errors(
         if failed:
             out.append(PoseError(math.nan, math.nan, seconds, failed))
             continue
-        trusted = None
+        trusted = confidence = None
         if isinstance(est, Estimate):  # a method with a confidence: would the cell insert?
             trusted = retouch_reason(est, ds.recipe.process)[0] == ""
+            confidence = est.confidence
             est = est.T_sp_sh
         et, er = pose_error(est, truth, symmetry)
-        out.append(PoseError(et, er, seconds, "", est, trusted))
+        out.append(PoseError(et, er, seconds, "", est, trusted, confidence))
         if progress:
             progress()
     return out

@@ -305,7 +305,7 @@ def bench_sensor(
     """Another sensor (bench/other_sensor.py): calibrate it from its own ball presses
     (cell calibrate --from's pipeline), then Table I on its touches with the shipped models
     (the domain gate should refuse) and with the calibration."""
-    from bench.sensor_transfer import calibrations, estimation_rows
+    from bench.sensor_transfer import calibrations, estimation_rows, reliability_table
 
     bad = [m for m in model if m not in ("lut", "mlp")]
     if bad:
@@ -317,22 +317,26 @@ def bench_sensor(
     except CellError as exc:
         _fail(str(exc))
     datasets = _datasets(recipes, poses, seed)
+    by_case: dict = {}
     with _bar("estimates", len(datasets) * poses * 3 * len(model)) as advance:
-        table = estimation_rows(datasets, model, weights, advance)
+        table = estimation_rows(datasets, model, weights, advance, by_case)
+    reliability = reliability_table(by_case)
     meta = {"seed": seed, "poses": poses, "presses": presses}
     if json_out:  # one document with both tables
         from bench.evaluation import write_outputs
         from cell import __version__
 
-        for t, stem in ((calib, "sensor-calibration"), (table, "sensor-estimation")):
+        tables = {"calibration": calib, "estimation": table, "reliability": reliability}
+        for name, t in tables.items():
             if out_dir:
-                write_outputs(t, out_dir, stem)
+                write_outputs(t, out_dir, f"sensor-{name}")
         doc = {"software": f"touch2insert {__version__}", **meta,
-               "calibration": calib.as_json(), "estimation": table.as_json()}  # fmt: skip
+               **{name: t.as_json() for name, t in tables.items()}}  # fmt: skip
         sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
         return
     _bench_report(calib, out_dir, "sensor-calibration", False, meta)
     _bench_report(table, out_dir, "sensor-estimation", False, meta)
+    _bench_report(reliability, out_dir, "sensor-reliability", False, meta)
 
 
 @bench_app.command("insertion")
