@@ -7,11 +7,9 @@ import pytest
 
 from bench.estimation_tasks import chunks
 from bench.evaluation import estimation_table
+from bench.executors import result_rows
 from cell.executor import LocalExecutor, make_executor
 from cell.geometry import SE2
-
-#: the columns that are measured wall time, not results
-TIME_COLUMNS = ("time median", "time p95")
 
 
 def _square(shared: int, item: int) -> int:
@@ -47,10 +45,6 @@ def ray_executor():
         yield executor
 
 
-def _rows(table):
-    return [{k: v for k, v in row.items() if k not in TIME_COLUMNS} for row in table.rows]
-
-
 def test_the_estimation_table_on_ray_is_the_local_one(recipes, ray_executor):
     from bench.datasets import touch_dataset
 
@@ -61,7 +55,7 @@ def test_the_estimation_table_on_ray_is_the_local_one(recipes, ray_executor):
     local, _ = estimation_table(datasets, methods, ["cnn"], "float32", "t")
     distributed, results = estimation_table(datasets, methods, ["cnn"], "float32", "t",
                                             executor=ray_executor)  # fmt: skip
-    assert _rows(distributed) == _rows(local)
+    assert result_rows(distributed) == result_rows(local)
     assert len(results[("touch2insert[cnn]", "usb_c")]) == len(poses)
 
 
