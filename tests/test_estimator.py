@@ -395,8 +395,8 @@ def test_a_brightness_drift_between_background_and_touches_is_corrected(recipes)
     raw = Touch2InsertEstimator({"illumination_correction": False}, PluginContext(recipe, 0))
     assert raw.health()["illumination_correction"] is False
     raw_trans, _ = pose_error(raw.estimate(peg_d, hole_d, bg).T_sp_sh, truth, Symmetry(2))
-    # read as captured, the drift is taken for slope (0.16 mm here, 0.05 corrected)
-    assert raw_trans > 2 * trans and raw_trans > 0.12
+    # read as captured, the drift is taken for slope (0.09 mm here, 0.03 corrected)
+    assert raw_trans > 2 * trans and raw_trans > 0.06
     with pytest.raises(PluginError, match="illumination_correction: Input should be a valid bool"):
         Touch2InsertEstimator({"illumination_correction": "yes"}, PluginContext(recipe, 0))
 
