@@ -23,6 +23,8 @@ def _commands(cmd=None, path=()):
     cmd = cmd or typer.main.get_command(app)
     subs = getattr(cmd, "commands", None)
     if subs:
+        if getattr(cmd, "invoke_without_command", False):
+            yield path, cmd  # a group that is a command of its own too (`cell calibrate`)
         for name, sub in subs.items():
             yield from _commands(sub, (*path, name))
     else:
@@ -40,6 +42,10 @@ BAD = {
     "run": (["usb_cc"], 2),
     "machine": (["--out", "/nonexistent-dir/diagram.mmd"], 2),
     "calibrate": (["--model", "foo"], 2),
+    "calibrate collect": (
+        ["--cell", "no_such_cell", "--ball-diameter-mm", "4", "--out", "/nonexistent-dir/c"],
+        2,
+    ),
     "estimate": (
         [
             "--recipe",

@@ -163,3 +163,55 @@ def test_unsure_presses_go_to_a_labels_file_and_come_back_as_label_npz(
     reviewed = len(csv_path.read_text().splitlines()) - 1  # every row is use: yes
     assert f"wrote {reviewed} label.npz" in result.output
     assert f"{reviewed} labelled by hand" in result.output
+
+
+def _camera_cell(tmp_path, frames):
+    """The simulated cell with a GelSight Mini that reads ``frames`` from a folder."""
+    import cv2
+    import yaml
+
+    from tests.conftest import SIM_CELL
+
+    folder = tmp_path / "camera"
+    folder.mkdir()
+    for n, frame in enumerate(frames):
+        cv2.imwrite(str(folder / f"{n:06d}.png"), frame[:, :, ::-1])
+    doc = yaml.safe_load(SIM_CELL.read_text())
+    doc["name"] = "camera"
+    doc["sensor"] = {"plugin": "gelsight_mini",
+                     "params": {"source": str(folder), "crop_fraction": 0.0,
+                                "background_frames": 4}}  # fmt: skip
+    path = tmp_path / "camera.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_calibrate_collect_takes_the_background_then_each_press_into_the_sdk_layout(
+    other_sensor_presses, tmp_path
+):
+    from plugins.estimator.calibration_folder import read_folder
+
+    source = read_folder(other_sensor_presses)
+    frames = [source.background] * 4 + [p.image for p in source.presses[:3]]
+    cell = _camera_cell(tmp_path, frames)
+    out = tmp_path / "collected"
+    args = ["calibrate", "collect", "--cell", str(cell), "--ball-diameter-mm", "4",
+            "--out", str(out), "--presses", "3", "--every", "0"]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    collected = read_folder(out)
+    assert [p.reldir for p in collected.presses] == ["4.000mm/0", "4.000mm/1", "4.000mm/2"]
+    for taken, shown in zip(collected.presses, source.presses, strict=False):
+        assert np.array_equal(taken.image, shown.image)
+    assert np.abs(collected.background.astype(int) - source.background).max() <= 1
+    again = CliRunner().invoke(app, args)  # never written over
+    assert again.exit_code == 2 and "already there" in again.output
+
+
+def test_calibrate_collect_refuses_the_simulated_sensor(tmp_path):
+    from tests.conftest import SIM_CELL
+
+    args = ["calibrate", "collect", "--cell", str(SIM_CELL), "--ball-diameter-mm", "4",
+            "--out", str(tmp_path / "c")]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "renders connectors, not ball presses" in result.output

@@ -89,6 +89,12 @@ def progress_bar(label: str | None = None, disable: bool = False) -> Progress:
     )
 
 
+calibrate_app = typer.Typer(
+    help="Calibrate a gradient model: from simulated presses, from a sensor's own "
+    "(--from CALIB_DIR), or collect those presses (calibrate collect).",
+    invoke_without_command=True,
+)
+app.add_typer(calibrate_app, name="calibrate")
 bench_app = typer.Typer(help="Seeded benchmarks on the simulated cell.", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
 logs_app = typer.Typer(help="List, summarise, verify and repair run logs.", no_args_is_help=True)

@@ -9,11 +9,13 @@ import typer
 
 from cell.cli.app import (
     ADDRESS_OPTION,
+    CELL_HELP,
     EXECUTOR_OPTION,
     WORKERS_OPTION,
     _executor,
     _fail,
-    app,
+    calibrate_app,
+    err,
     out,
     progress_bar,
 )
@@ -30,8 +32,9 @@ def _render_progress(runner, label: str, total: int, render):
         runner.close()
 
 
-@app.command()
+@calibrate_app.callback()
 def calibrate(
+    ctx: typer.Context,
     model: str = typer.Option("mlp", help="gradient model to train: lut, mlp or cnn"),
     frames: int | None = typer.Option(
         None,
@@ -92,6 +95,8 @@ def calibrate(
     With --executor ray the presses are rendered as Ray tasks (the same presses); training
     runs here.
     """
+    if ctx.invoked_subcommand is not None:
+        return  # `cell calibrate collect`: the group's options are not this call's
     from plugins.estimator import calibration
     from plugins.estimator.gradient_models import MODELS, WEIGHTS_DIR
 
@@ -227,3 +232,46 @@ def _report_calibration(done, mm_per_pixel: float, path: Path) -> None:
     done.model.save(path)
     written = ident.write(path)
     out.print(f"wrote {path} and {written} in {done.seconds:.0f} s")
+
+
+@calibrate_app.command("collect")
+def collect(
+    cell: str = typer.Option(..., "--cell", help=CELL_HELP + " (its sensor takes the presses)"),
+    ball_diameter_mm: float = typer.Option(..., min=1.0, max=20.0, help="the ball's diameter"),
+    out_dir: Path = typer.Option(..., "--out", help="the calibration folder to write (new)"),
+    presses: int = typer.Option(50, min=1, help="presses to take (gs_sdk: about 50)"),
+    every: float | None = typer.Option(
+        None,
+        min=0.0,
+        help="take a press every S seconds (default: when Enter is pressed; "
+        "q then Enter stops early)",  # fmt: skip
+    ),
+    recipe: str = typer.Option("usb_c", help="recipe the sensor plugin is built with"),
+) -> None:
+    """Collect ball presses with this cell's sensor into the GelSight SDK's layout: the
+    averaged background first (nothing on the gel), then one press per Enter (or every S s),
+    for `cell calibrate --from`."""
+    import time
+
+    from cell.errors import CellError
+    from cell.runner import resolve_cell, resolve_recipe
+    from plugins.estimator.calibration_collect import collect_presses
+
+    def wait(i: int) -> bool:
+        if every is not None:
+            if i:
+                time.sleep(every)
+            return True
+        err.print(f"press {i + 1} of {presses}: press the ball on the gel, then Enter (q: stop)")
+        return input().strip().lower() != "q"
+
+    def shown(n: int) -> None:
+        err.print(f"captured {n} of {presses}")
+
+    err.print("background: keep the gel free of contact")
+    try:
+        folder = collect_presses(resolve_cell(cell), resolve_recipe(recipe), ball_diameter_mm,
+                                 out_dir, presses, wait, shown)  # fmt: skip
+    except CellError as exc:
+        _fail(str(exc))
+    out.print(f"wrote {folder}: calibrate with `cell calibrate --from {folder}`")
