@@ -215,3 +215,22 @@ def test_calibrate_collect_refuses_the_simulated_sensor(tmp_path):
             "--out", str(tmp_path / "c")]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and "renders connectors, not ball presses" in result.output
+
+
+def test_the_cnn_is_fine_tuned_from_the_shipped_weights_not_overwritten(
+    other_sensor_presses, tmp_path
+):
+    from plugins.estimator.calibration_folder import read_folder
+    from plugins.estimator.folder_calibration import calibrate_folder
+    from plugins.estimator.gradient_models import load_model
+
+    before = _shipped_hashes()
+    done = calibrate_folder(read_folder(other_sensor_presses), "cnn", RENDER_MM_PER_PX,
+                            steps=3)  # fmt: skip
+    assert done.identity.model == "cnn" and np.isfinite(done.identity.held_out_mae)
+    shipped = load_model("cnn").net.state_dict()
+    tuned = done.model.net.state_dict()
+    moved = [k for k in shipped if not np.array_equal(shipped[k].numpy(), tuned[k].numpy())]
+    assert moved  # three steps of Adam moved the weights ...
+    assert all(shipped[k].shape == tuned[k].shape for k in shipped)  # ... of the same network
+    assert _shipped_hashes() == before

@@ -43,7 +43,12 @@ def calibrate(
     ),
     seed: int = typer.Option(0, help="seed of press positions, depths and noise"),
     epochs: int = typer.Option(40, min=1, help="MLP epochs"),
-    steps: int = typer.Option(1200, min=1, help="CNN optimiser steps (batches of 8 crops)"),
+    steps: int | None = typer.Option(
+        None,
+        min=1,
+        help="CNN optimiser steps, batches of 8 crops (default: 1200 from "
+        "scratch; with --from, 300 of fine-tuning the shipped CNN)",  # fmt: skip
+    ),
     height_weight: float = typer.Option(
         0.0,
         min=0.0,
@@ -114,8 +119,8 @@ def calibrate(
     if from_dir is None and (label_only or accept_labels):
         _fail("--label-only and --accept-labels are for --from CALIB_DIR")
     if from_dir is not None:
-        _calibrate_from(from_dir, model, mm_per_pixel, seed, epochs, serial, path,
-                        (label_only, accept_labels))  # fmt: skip
+        _calibrate_from(from_dir, model, mm_per_pixel, seed, (epochs, steps or 300), serial,
+                        path, (label_only, accept_labels))  # fmt: skip
         return
     runner = _executor(executor, address, workers)  # closed once the presses are rendered
     if model == "cnn":
@@ -129,7 +134,7 @@ def calibrate(
             lambda cb: primitive_presses(n, seed, progress=cb, executor=runner),
         )
         trained, mae = calibration.train_cnn(
-            presses, background, seed, steps, log=out.print, height_weight=height_weight
+            presses, background, seed, steps or 1200, log=out.print, height_weight=height_weight
         )
     else:
         n = frames or 50
@@ -169,8 +174,9 @@ def _write_simulated_identity(model: str, trained, n: int, seed: int, mae: float
               f"wrote {identity.write(path)}")  # fmt: skip
 
 
-def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int, epochs: int,
-                    serial: str, path: Path, review: tuple[bool, Path | None]) -> None:  # fmt: skip
+def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int,
+                    training: tuple[int, int], serial: str, path: Path,
+                    review: tuple[bool, Path | None]) -> None:  # fmt: skip
     """``cell calibrate --from``: label, train, measure on held-out presses, write; with
     ``review`` (label only, an edited labels file to accept) the labelling step alone."""
     from cell.errors import CellError
@@ -190,7 +196,9 @@ def _calibrate_from(folder: Path, model: str, mm_per_pixel: float, seed: int, ep
             labelled, unsure = label_presses(data)
             _print_labels(folder, len(data.presses), labelled, unsure)
             return
-        done = calibrate_folder(data, model, mm_per_pixel, seed, epochs, serial, log=out.print)
+        epochs, steps = training  # the MLP's epochs, the CNN's fine-tuning steps
+        done = calibrate_folder(data, model, mm_per_pixel, seed, epochs, serial, steps,
+                                log=out.print)  # fmt: skip
     except (CellError, ValueError) as exc:
         _fail(str(exc))
     _print_labels(folder, len(data.presses), done.labelled, done.unsure)
@@ -220,8 +228,8 @@ def _report_calibration(done, mm_per_pixel: float, path: Path) -> None:
     ident = done.identity
     ident.software = f"touch2insert {__version__}"
     out.print(f"trained on {ident.presses_trained}, held out {ident.presses_held_out}: "
-              f"gradient MAE {ident.train_mae:.4f} px/px training, "
-              f"{ident.held_out_mae:.4f} px/px held out (contact pixels)")  # fmt: skip
+              f"training loss {ident.train_mae:.4f}, held-out gradient MAE "
+              f"{ident.held_out_mae:.4f} px/px (contact pixels)")  # fmt: skip
     ratio = ident.recovered_radius_ratio
     out.print(f"ball radius recovered from the held-out gradients: {ratio:.3f} × the declared")
     if abs(ratio - 1.0) > SCALE_TOLERANCE:

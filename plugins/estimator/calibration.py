@@ -299,3 +299,62 @@ def train_cnn(
         px, py = model.predict(img, background)
         errs.append(0.5 * (np.abs(px - gx).mean() + np.abs(py - gy).mean()))
     return model, float(np.mean(errs))
+
+
+def fine_tune_cnn(
+    frames: list[CalibrationFrame],
+    background: np.ndarray,
+    seed: int,
+    steps: int = 300,
+    batch: int = 8,
+    crop: int = 96,
+    log: Callable[[str], None] | None = None,
+):
+    """Few-shot calibration of the shipped CNN on a sensor's own labelled ball presses:
+    Adam (lr 5e-4, cosine decay) on ``crop``² patches around each press's contact (the
+    centre jittered by a quarter crop), the L1 weighted by 1 + |g| over the labelled pixels
+    only (the ring between contact and flat gel has no label). Returns the model and its
+    training MAE (px/px) over the labelled pixels."""
+    from plugins.estimator.cnn import CNNGradientModel, cnn_input
+    from plugins.estimator.gradient_models import load_model, torch_threads
+
+    torch_threads(2)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng([seed, 35])
+    net = load_model("cnn").net.train()
+    inputs = torch.cat([cnn_input(f.image, background) for f in frames])
+    targets = torch.from_numpy(
+        np.stack([np.stack([f.gx, f.gy]) for f in frames]).astype(np.float32)
+    )
+    masks = torch.from_numpy(np.stack([f.label_mask for f in frames]).astype(np.float32))
+    h, w = inputs.shape[2:]
+    opt = torch.optim.Adam(net.parameters(), lr=5e-4)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+    t0 = time.perf_counter()
+    for step in range(steps):
+        idx = rng.integers(0, len(frames), batch)
+        jitter = rng.integers(-crop // 4, crop // 4 + 1, (batch, 2))
+        corners = []
+        for i, (jx, jy) in zip(idx, jitter, strict=True):
+            cx, cy = frames[i].true_center_px
+            c = int(np.clip(round(cx + jx - crop / 2) // 4 * 4, 0, w - crop))
+            r = int(np.clip(round(cy + jy - crop / 2) // 4 * 4, 0, h - crop))
+            corners.append((i, r, c))
+        x = torch.stack([inputs[i, :, r : r + crop, c : c + crop] for i, r, c in corners])
+        y = torch.stack([targets[i, :, r : r + crop, c : c + crop] for i, r, c in corners])
+        m = torch.stack([masks[i, r : r + crop, c : c + crop] for i, r, c in corners])[:, None]
+        opt.zero_grad()
+        loss = ((net(x) - y).abs() * (1.0 + y.abs()) * m).sum() / m.sum().clamp(min=1.0)
+        loss.backward()
+        opt.step()
+        sched.step()
+        if log and (step % 100 == 0 or step == steps - 1):
+            took = time.perf_counter() - t0
+            log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
+    model = CNNGradientModel(net.eval())
+    errs = []
+    for f in frames[: min(20, len(frames))]:
+        gx, gy = model.predict(f.image, background)
+        k = f.label_mask
+        errs.append(0.5 * (np.abs(gx[k] - f.gx[k]).mean() + np.abs(gy[k] - f.gy[k]).mean()))
+    return model, float(np.mean(errs))

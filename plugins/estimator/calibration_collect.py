@@ -42,8 +42,10 @@ def collect_presses(
                         "another --out")  # fmt: skip
     recipe, cell = load_recipe(recipe_path), load_cell(cell_path)
     if cell.sensor.plugin in SIMULATED_SENSORS:
-        raise CellError(f"{cell_path}: the {cell.sensor.plugin} sensor renders connectors, not "
-                        "ball presses: `cell calibrate` calibrates the simulated sensor")  # fmt: skip
+        raise CellError(
+            f"{cell_path}: the {cell.sensor.plugin} sensor renders connectors, not ball "
+            "presses: `cell calibrate` calibrates the simulated sensor"
+        )
     with open_environment(recipe, cell, seed=0) as environment:
         cell = environment.wired(cell)
         context = PluginContext(recipe, 0, environment.context_world)

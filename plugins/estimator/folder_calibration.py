@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cell.calibration import CalibrationIdentity
-from plugins.estimator.calibration import CalibrationFrame, train_lut, train_mlp
+from plugins.estimator.calibration import CalibrationFrame, fine_tune_cnn, train_lut, train_mlp
 from plugins.estimator.calibration_folder import CalibrationFolder, CircleLabel, Press
 from plugins.estimator.domain_gate import domain_statistics
 from plugins.estimator.gradient_models import GradientModel
@@ -26,8 +26,9 @@ from plugins.estimator.press_labels import MIN_AUTO_QUALITY, circle_gradients, d
 
 #: share of the labelled presses held out for the MAE (at least one)
 HELD_OUT_FRACTION = 0.2
-#: models that train from scratch on ball presses
-FOLDER_MODELS = ("lut", "mlp")
+#: models calibrated on ball presses: lut and mlp from scratch, the CNN fine-tuned from the
+#: shipped weights (few-shot)
+FOLDER_MODELS = ("lut", "mlp", "cnn")
 #: a recovered ball radius this far (relative) from the declared one is reported
 SCALE_TOLERANCE = 0.03
 
@@ -126,12 +127,14 @@ def calibrate_folder(
     seed: int = 0,
     epochs: int = 40,
     serial: str = "unknown",
+    steps: int = 300,
     min_quality: float = MIN_AUTO_QUALITY,
     log: Callable[[str], None] | None = None,
 ) -> FolderCalibration:
-    """Label, split, train ``model`` (lut or mlp) and measure it on the held-out presses."""
+    """Label, split, train ``model`` (lut or mlp from scratch for ``epochs``; the CNN
+    fine-tuned for ``steps``) and measure it on the held-out presses."""
     if model not in FOLDER_MODELS:
-        raise ValueError(f"--from trains {' or '.join(FOLDER_MODELS)} from scratch, not {model!r}")
+        raise ValueError(f"--from calibrates {', '.join(FOLDER_MODELS)}, not {model!r}")
     started = time.perf_counter()
     labelled, unsure = label_presses(folder, min_quality)
     train_idx, test_idx = held_out_split(len(labelled), seed)
@@ -141,6 +144,8 @@ def calibrate_folder(
     bg = folder.background
     if model == "lut":
         trained, train_mae = train_lut(train, bg)
+    elif model == "cnn":
+        trained, train_mae = fine_tune_cnn(train, bg, seed, steps, log=log)
     else:
         trained, train_mae = train_mlp(train, bg, seed, epochs, log=log)
     ratios = [recovered_ball_radius_px(trained, f, bg) / (labelled[i].press.diameter_mm / 2.0
