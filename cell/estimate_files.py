@@ -36,6 +36,7 @@ class FileEstimate:
     scale_from: str  # "given", "calibration" or "sensor <plugin>"
     #: why the cell would touch again rather than insert on it ("" = it would insert)
     retouch: str = ""
+    hole: TactileFrame | None = None  # the hole frame, for the report's overlay
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -117,4 +118,32 @@ def estimate_files(
     finally:
         estimator.close()
     why, _ = retouch_reason(estimate, recipe.process)
-    return FileEstimate(estimate, name, params, scale, scale_from, why)
+    return FileEstimate(estimate, name, params, scale, scale_from, why, frames[1])
+
+
+def write_report(found: FileEstimate, folder: Path) -> list[Path]:
+    """``estimate.json`` (what ``--json`` prints) and ``overlay.png``: the hole frame with
+    the hole's cross-section cloud (blue) and the peg's moved by the estimate (red), as the
+    paper's Fig. 6 draws them (sensor-frame mm, the image centre at the origin)."""
+    import json
+
+    folder.mkdir(parents=True, exist_ok=True)
+    doc_path = folder / "estimate.json"
+    doc_path.write_text(json.dumps(found.as_dict(), indent=1, default=str) + "\n")
+    written = [doc_path]
+    if found.hole is None:
+        return written
+    image = np.ascontiguousarray(found.hole.image[:, :, ::-1])  # BGR for OpenCV
+    h, w = image.shape[:2]
+    est = found.estimate
+    clouds = ((est.hole_points_mm, (255, 80, 0)), (est.T_sp_sh.apply(est.peg_points_mm)
+              if len(est.peg_points_mm) else est.peg_points_mm, (0, 0, 255)))  # fmt: skip
+    for points, colour in clouds:
+        for x, y in np.asarray(points, float).reshape(-1, 2):
+            col = int(round(x / found.mm_per_pixel + (w - 1) / 2))
+            row = int(round(y / found.mm_per_pixel + (h - 1) / 2))
+            if 0 <= col < w and 0 <= row < h:
+                cv2.circle(image, (col, row), 1, colour, -1)
+    overlay = folder / "overlay.png"
+    cv2.imwrite(str(overlay), image)
+    return [*written, overlay]

@@ -62,6 +62,17 @@ def test_cell_estimate_on_the_logged_frames_is_the_logged_estimate(logged_frames
     assert (result.exit_code == 1) == (doc["cell_would"] == "re-touch")
 
 
+def test_a_report_holds_the_estimate_and_the_overlay(logged_frames_as_files, tmp_path):
+    files, logged = logged_frames_as_files
+    result = _estimate(files, "--report", str(tmp_path / "report"))
+    assert result.exit_code in (0, 1), result.output
+    doc = json.loads((tmp_path / "report" / "estimate.json").read_text())
+    assert doc["T_sp_sh"] == logged["T_sp_sh"]
+    overlay = cv2.imread(str(tmp_path / "report" / "overlay.png"))
+    hole = cv2.imread(str(files["hole"]))
+    assert overlay.shape == hole.shape and (overlay != hole).any(axis=2).sum() > 500
+
+
 def test_a_missing_or_unreadable_frame_is_one_error_naming_it(logged_frames_as_files, tmp_path):
     files, _ = logged_frames_as_files
     missing = {**files, "hole": tmp_path / "nope.png"}

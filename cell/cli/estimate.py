@@ -32,11 +32,17 @@ def estimate(
         "else the cell's sensor's)",  # fmt: skip
     ),
     json_out: bool = typer.Option(False, "--json", help="print the estimate as JSON"),
+    report: Path | None = typer.Option(
+        None,
+        "--report",
+        help="write estimate.json and overlay.png (the clouds on the hole "
+        "frame) in this folder",  # fmt: skip
+    ),
 ) -> None:
     """Estimate the hole's pose from three image files, as the cell would have from the
         same frames (exit 1 when the cell would not insert on it: low confidence, ambiguous, the
     opening cut by the view; the reason is printed)."""
-    from cell.estimate_files import estimate_files
+    from cell.estimate_files import estimate_files, write_report
     from cell.recipe import load_cell, load_recipe
     from cell.runner import resolve_cell, resolve_recipe
 
@@ -47,6 +53,7 @@ def estimate(
     except CellError as exc:
         _fail(str(exc))
     doc = found.as_dict()
+    written = write_report(found, report) if report is not None else []
     if json_out:
         sys.stdout.write(json.dumps(doc, default=str) + "\n")
     else:
@@ -56,5 +63,7 @@ def estimate(
                   f"({found.mm_per_pixel:g} mm/px from the {found.scale_from})")  # fmt: skip
         if found.retouch:
             out.print(f"the cell would touch again, not insert: {found.retouch}")
+        for path in written:
+            out.print(f"wrote {path}")
     if found.retouch:
         raise typer.Exit(1)
