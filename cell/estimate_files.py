@@ -147,3 +147,38 @@ def write_report(found: FileEstimate, folder: Path) -> list[Path]:
     overlay = folder / "overlay.png"
     cv2.imwrite(str(overlay), image)
     return [*written, overlay]
+
+
+@dataclass(frozen=True)
+class SessionReplay:
+    """One recorded touch re-estimated: the estimate, or why there is none."""
+
+    hole: Path
+    found: FileEstimate | None
+    refused: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        doc = self.found.as_dict() if self.found is not None else {"refused": self.refused}
+        return {"hole": str(self.hole), **doc}
+
+
+def replay_session(folder: Path, recipe: ConnectorRecipe | None, cell: CellConfig,
+                   calibration: Path | None = None) -> list[SessionReplay]:  # fmt: skip
+    """Every hole frame of a recorded session (:mod:`cell.session`) estimated again with
+    ``cell``'s estimator (on ``calibration`` if given), at the session's pixel size; the
+    recipe is the session's own (by name) unless given."""
+    from cell.recipe import load_recipe
+    from cell.runner import resolve_recipe
+    from cell.session import read_session
+
+    meta, touches = read_session(folder)
+    recipe = recipe or load_recipe(resolve_recipe(str(meta.get("recipe", ""))))
+    out = []
+    for t in touches:
+        try:
+            found = estimate_files(t.peg, t.hole, t.background, recipe, cell, calibration,
+                                   float(meta["mm_per_pixel"]))  # fmt: skip
+            out.append(SessionReplay(t.hole, found))
+        except CellError as exc:
+            out.append(SessionReplay(t.hole, None, str(exc)))
+    return out

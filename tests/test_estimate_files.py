@@ -91,3 +91,35 @@ def test_frames_of_different_sizes_are_refused(logged_frames_as_files, tmp_path)
     result = _estimate({**files, "hole": small})
     assert result.exit_code == 2 and "must be one size" in result.output
     assert "small.png 320×200" in result.output
+
+
+def test_a_session_the_camera_recorded_replays_to_the_logged_estimate(
+    logged_frames_as_files, tmp_path, recipes
+):
+    from cell.contracts import PluginContext
+    from plugins.sensor.gelsight_mini import GelSightMini
+
+    files, logged = logged_frames_as_files
+    camera = tmp_path / "camera"
+    camera.mkdir()
+    for n, kind in enumerate(["background", "background", "peg", "hole"]):
+        (camera / f"{n:06d}.png").write_bytes(files[kind].read_bytes())
+    params = {"source": str(camera), "crop_fraction": 0.0, "background_frames": 2,
+              "mm_per_pixel": 18.88 / 320, "record": str(tmp_path / "sessions")}  # fmt: skip
+    sensor = GelSightMini(params, PluginContext(recipes["usb_c"], 0))
+    sensor.connect()
+    sensor.background(), sensor.capture("peg"), sensor.capture("hole")
+    sensor.close()
+    (session,) = (tmp_path / "sessions").iterdir()
+    assert sorted(p.name for p in session.iterdir()) == [
+        "000000-background.png",
+        "000001-peg.png",
+        "000002-hole.png",
+        "session.json",
+    ]
+    result = CliRunner().invoke(app, ["replay", str(session), "--cell", str(SIM_CELL), "--json"])
+    assert result.exit_code == 0, result.output
+    (row,) = [json.loads(line) for line in result.stdout.splitlines()]
+    assert row["T_sp_sh"] == logged["T_sp_sh"] and row["hole"].endswith("000002-hole.png")
+    mixed = CliRunner().invoke(app, ["replay", str(session), str(files["peg"])])
+    assert mixed.exit_code == 2 and "not both" in mixed.output

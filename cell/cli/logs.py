@@ -324,21 +324,37 @@ def replay(
     cell: str | None = typer.Option(None, help="cell config (file or name) instead of the logged"),
     failed: bool = typer.Option(False, "--failed", help="in folders, only failed runs"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object per log"),
+    calibration: Path | None = typer.Option(
+        None,
+        help="recorded sessions: estimate with the touch2insert estimator on this "
+        "sensor calibration (cell calibrate --from)",  # fmt: skip
+    ),
     executor: str = EXECUTOR_OPTION,
     address: str | None = ADDRESS_OPTION,
     workers: int | None = WORKERS_OPTION,
 ) -> None:
     """Re-run estimation (and the simulated insertion) on logged frames; before/after table,
     then the logs whose decision changed (outcome, or estimate against refusal). With
-    --executor ray each log is a task; the table is the same, in the same order.
+    --executor ray each log is a task; the table is the same, in the same order. A folder
+    recorded by the camera plugin (its `record` param) is a session: each hole frame is
+    estimated again with the cell's estimator (or --calibration).
 
     Exit 0 when every log replayed, 2 when any could not be read."""
     from cell.logs.replay import changed_decision, logs_to_replay, replay_or_refusal
     from cell.runner import resolve_cell, resolve_recipe
+    from cell.session import is_session
 
     missing = [p for p in paths if not p.exists()]
     if missing:
         _fail(f"{missing[0]}: no such run log or folder")
+    sessions = [p for p in paths if p.is_dir() and is_session(p)]
+    if sessions:
+        if len(sessions) != len(paths):
+            _fail("give recorded sessions or run logs, not both")
+        _replay_sessions(sessions, recipe, cell, calibration, json_out)
+        return
+    if calibration is not None:
+        _fail("--calibration is for recorded sessions (cell replay SESSION_FOLDER)")
     try:
         recipe_path = resolve_recipe(recipe) if recipe else None
         cell_path = resolve_cell(cell) if cell else None
@@ -385,3 +401,33 @@ def replay(
                       f"{' (estimate refused)' if r.replayed is None else ''}",
                       highlight=False)  # fmt: skip
     raise typer.Exit(2 if bad else 0)
+
+
+def _replay_sessions(folders: list[Path], recipe: str | None, cell: str | None,
+                     calibration: Path | None, json_out: bool) -> None:  # fmt: skip
+    """``cell replay`` on recorded sessions: one row per hole frame."""
+    from cell.estimate_files import replay_session
+    from cell.recipe import load_cell, load_recipe
+    from cell.runner import resolve_cell, resolve_recipe
+
+    try:
+        r = load_recipe(resolve_recipe(recipe)) if recipe else None
+        c = load_cell(resolve_cell(cell or "sim"))
+        results = [(f, replay_session(f, r, c, calibration)) for f in folders]
+    except CellError as exc:
+        _fail(str(exc))
+    title = f"replay of recorded sessions ({calibration or 'the cell estimator'})"
+    t = Table("session", "hole frame", "estimate", "confidence", "the cell would", title=title)
+    for folder, rows in results:
+        for row in rows:
+            if json_out:
+                print(json.dumps(row.as_dict(), default=str), flush=True)
+                continue
+            if row.found is None:
+                t.add_row(folder.name, row.hole.name, "-", "-", escape(f"refuse: {row.refused}"))
+                continue
+            e = row.found.estimate
+            t.add_row(folder.name, row.hole.name, _estimate_text(e.as_dict()),
+                      f"{e.confidence:.2f}", escape(row.found.retouch or "insert"))  # fmt: skip
+    if not json_out:
+        show(out, t)

@@ -13,6 +13,7 @@ cycles); a capture never silently returns an old frame.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Annotated, Any
 
 import cv2
@@ -22,6 +23,7 @@ from pydantic import Field
 from cell.contracts import PluginContext, TactileFrame, TactileSensor, down
 from cell.errors import DeviceError, TactileImageError
 from cell.params import FiniteNonNegative, FinitePositive, PluginParams, parse_params
+from cell.session import SessionRecorder
 from plugins.sensor.frame_sources import CameraSource, FolderSource, FrameSource, open_source
 
 HEIGHT_PX, WIDTH_PX = 240, 320
@@ -39,6 +41,9 @@ class GelSightMiniParams(PluginParams):
     wb_temperature: FinitePositive = 4500.0  # K, auto white balance off
     background_frames: int = Field(10, ge=1)
     frame_timeout_s: FinitePositive = 2.0
+    #: a folder to record every background and touch frame to, one session per connect
+    #: (``cell replay`` re-estimates a recorded session); None: nothing is recorded
+    record: str | None = None
 
 
 def crop_and_resize(frame_bgr: np.ndarray, crop_fraction: float) -> np.ndarray:
@@ -75,6 +80,8 @@ class GelSightMini(TactileSensor):
         self.background_frames = p.background_frames
         self.frame_timeout_s = p.frame_timeout_s
         self.source: FrameSource | None = None
+        self.recorder = SessionRecorder(Path(p.record), context.recipe.name,
+                                        p.mm_per_pixel) if p.record else None  # fmt: skip
         self.reconnects = 0
         self.last_error: str | None = None  # the failure that left the stream down
         self._t0 = time.monotonic()
@@ -145,9 +152,14 @@ class GelSightMini(TactileSensor):
         n = self.background_frames
         frames = [self._read(latest=False).astype(np.float64) for _ in range(n)]
         mean = np.clip(np.mean(frames, axis=0) + 0.5, 0, 255).astype(np.uint8)
+        if self.recorder is not None:
+            self.recorder.write(mean, "background")
         return self._frame(mean, None)
 
     def capture(self, kind: str) -> TactileFrame:
         if kind not in ("peg", "hole"):
             raise DeviceError(f"gelsight_mini: cannot capture {kind!r}")
-        return self._frame(self._read(latest=True), kind)
+        image = self._read(latest=True)
+        if self.recorder is not None:
+            self.recorder.write(image, kind)
+        return self._frame(image, kind)
