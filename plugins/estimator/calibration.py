@@ -287,18 +287,25 @@ def train_cnn(
         loss = ((pred - y).abs() * (1.0 + y.abs())).mean()
         if height_weight:
             loss = loss + height_weight * height_l1(pred, y)
-        loss.backward()
-        opt.step()
-        sched.step()
-        if log and (step % 100 == 0 or step == steps - 1):
-            took = time.perf_counter() - t0
-            log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
+        _optimiser_step(opt, sched, loss, (step, steps, t0), log)
     model = CNNGradientModel(net.eval())
     errs = []
     for img, gx, gy in presses[: min(20, len(presses))]:
         px, py = model.predict(img, background)
         errs.append(0.5 * (np.abs(px - gx).mean() + np.abs(py - gy).mean()))
     return model, float(np.mean(errs))
+
+
+def _optimiser_step(opt, sched, loss, progress: tuple[int, int, float], log) -> None:
+    """Back-propagate ``loss``, step the optimiser and its schedule; every 100 steps (and
+    the last) ``log`` the loss. ``progress``: (step, steps, start time)."""
+    step, steps, t0 = progress
+    loss.backward()
+    opt.step()
+    sched.step()
+    if log and (step % 100 == 0 or step == steps - 1):
+        took = time.perf_counter() - t0
+        log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
 
 
 def fine_tune_cnn(
@@ -345,12 +352,7 @@ def fine_tune_cnn(
         m = torch.stack([masks[i, r : r + crop, c : c + crop] for i, r, c in corners])[:, None]
         opt.zero_grad()
         loss = ((net(x) - y).abs() * (1.0 + y.abs()) * m).sum() / m.sum().clamp(min=1.0)
-        loss.backward()
-        opt.step()
-        sched.step()
-        if log and (step % 100 == 0 or step == steps - 1):
-            took = time.perf_counter() - t0
-            log(f"step {step + 1}/{steps}: loss {loss.item():.4f} ({took:.0f} s)")
+        _optimiser_step(opt, sched, loss, (step, steps, t0), log)
     model = CNNGradientModel(net.eval())
     errs = []
     for f in frames[: min(20, len(frames))]:
