@@ -685,3 +685,37 @@ def insertion_table(
         "other state."
     )
     return table
+
+
+# ------------------------------------------------------------------ reliability
+
+#: confidence bins of the reliability table (the last is closed)
+CONFIDENCE_BINS = (0.0, 0.6, 0.7, 0.8, 0.9, 1.0)
+RELIABILITY_COLUMNS = ["frames", "model", "confidence", "estimates", "trans mean", "trans p95",
+                       "share > 0.5 mm or 5°"]  # fmt: skip
+
+
+def reliability_table(by_case: dict) -> Table:
+    """Error against confidence, per (frames, model) of ``by_case`` (→ pose errors): does a
+    higher confidence mean a smaller error? Refused estimates have no confidence and are
+    left out; doubtful ones (that the cell would touch again) are in."""
+    table = Table("Reliability: error against the estimate's confidence", RELIABILITY_COLUMNS)
+    for (frames, model), errs in by_case.items():
+        scored = [e for e in errs if not e.failed and e.confidence is not None]
+        for low, high in zip(CONFIDENCE_BINS, CONFIDENCE_BINS[1:], strict=False):
+            last = high == CONFIDENCE_BINS[-1]
+            inside = [e for e in scored
+                      if low <= e.confidence < high or (last and e.confidence == high)]  # fmt: skip
+            if not inside:
+                continue
+            trans = np.array([e.trans_mm for e in inside])
+            wrong = sum(e.trans_mm > 0.5 or e.rot_deg > 5 for e in inside)
+            table.rows.append({
+                "frames": frames, "model": model, "confidence": f"{low:.1f}–{high:.1f}",
+                "estimates": len(inside), "trans mean": float(trans.mean()),
+                "trans p95": float(np.percentile(trans, 95)),
+                "share > 0.5 mm or 5°": wrong / len(inside),
+            })  # fmt: skip
+    table.notes.append("below 0.6 the cell does not insert (the recipes' min_confidence); "
+                       "rotation errors modulo each part's symmetry")  # fmt: skip
+    return table

@@ -94,9 +94,11 @@ def sweep_table(
     model: str = "mlp",
     progress: Callable[[], None] | None = None,
     executor: Executor | None = None,
+    by_case: dict | None = None,
 ) -> tuple[Table, dict]:
     """Rows per (connector, parameter, value); also returns the series for plotting. With
-    a Ray ``executor`` each point is a task: the same table."""
+    a Ray ``executor`` each point is a task: the same table. ``by_case`` (if given) gathers
+    each swept parameter's pose errors (for :func:`bench.evaluation.reliability_table`)."""
     cases = sweep_cases(recipes, seed)
     runner = executor or LocalExecutor()
     found = runner.map(sweep_case_errors, model, cases, progress and (lambda _i: progress()))
@@ -105,6 +107,9 @@ def sweep_table(
     table = Table(f"Robustness sweep: touch2insert[{model}], 16 poses each, seed {seed}", cols)
     series: dict = {}
     for case, errs in zip(cases, found, strict=True):
+        if by_case is not None:
+            key = (f"simulated Mini, {case.parameter}", f"touch2insert[{model}]")
+            by_case.setdefault(key, []).extend(errs)
         row = error_stats(errs, case.recipe.symmetry.round)
         row.update(connector=case.recipe.name, parameter=case.parameter, value=case.value)
         row["hole outside %"] = case.outside

@@ -44,6 +44,25 @@ def _bench_recipes(connector: list[str], recipe: list[str]):
         _fail(str(exc))
 
 
+def _bench_reports(tables: dict, out_dir: Path | None, stem: str, json_out: bool,
+                   extra: dict) -> None:  # fmt: skip
+    """Several tables of one command: printed (or written as ``<stem>-<name>``) one after
+    another, or with ``json_out`` one JSON document holding each under its name."""
+    if not json_out:
+        for name, t in tables.items():
+            _bench_report(t, out_dir, f"{stem}-{name}" if name != stem else stem, False, extra)
+        return
+    from bench.evaluation import write_outputs
+    from cell import __version__
+
+    if out_dir:
+        for name, t in tables.items():
+            write_outputs(t, out_dir, f"{stem}-{name}" if name != stem else stem)
+    doc = {"software": f"touch2insert {__version__}", **extra,
+           **{name: t.as_json() for name, t in tables.items()}}  # fmt: skip
+    sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
+
+
 def _bench_report(table, out_dir: Path | None, stem: str, json_out: bool, extra: dict) -> None:
     from bench.evaluation import fmt, write_outputs
     from cell import __version__
@@ -141,6 +160,7 @@ def bench_estimation(
     _check_estimator_settings(model, precision, sweep)
     _check_pose_set(pose_set, sweep)
     if sweep:
+        from bench.evaluation import reliability_table
         from bench.sweep import sweep_figure, sweep_table
 
         _, recipes = _bench_recipes(connector, recipe)
@@ -148,11 +168,13 @@ def bench_estimation(
             _bar("sweep", 20 * len(recipes)) as advance,
             _executor(executor, address, workers) as runner,
         ):
-            table, series = sweep_table(recipes, seed, model[0], advance, runner)
+            by_case: dict = {}
+            table, series = sweep_table(recipes, seed, model[0], advance, runner, by_case)
         if out_dir is not None:
             clearances = {r.name: r.clearance_mm() for r in recipes}
             err.print(f"wrote {sweep_figure(series, out_dir, clearances)}")
-        _bench_report(table, out_dir, "sweep", json_out, {"seed": seed})
+        tables = {"sweep": table, "reliability": reliability_table(by_case)}
+        _bench_reports(tables, out_dir, "sweep", json_out, {"seed": seed})
         return
     from bench.evaluation import estimation_figures, estimation_table
 
@@ -305,7 +327,8 @@ def bench_sensor(
     """Another sensor (bench/other_sensor.py): calibrate it from its own ball presses
     (cell calibrate --from's pipeline), then Table I on its touches with the shipped models
     (the domain gate should refuse) and with the calibration."""
-    from bench.sensor_transfer import calibrations, estimation_rows, reliability_table
+    from bench.evaluation import reliability_table
+    from bench.sensor_transfer import calibrations, estimation_rows
 
     bad = [m for m in model if m not in ("lut", "mlp")]
     if bad:
@@ -322,21 +345,8 @@ def bench_sensor(
         table = estimation_rows(datasets, model, weights, advance, by_case)
     reliability = reliability_table(by_case)
     meta = {"seed": seed, "poses": poses, "presses": presses}
-    if json_out:  # one document with both tables
-        from bench.evaluation import write_outputs
-        from cell import __version__
-
-        tables = {"calibration": calib, "estimation": table, "reliability": reliability}
-        for name, t in tables.items():
-            if out_dir:
-                write_outputs(t, out_dir, f"sensor-{name}")
-        doc = {"software": f"touch2insert {__version__}", **meta,
-               **{name: t.as_json() for name, t in tables.items()}}  # fmt: skip
-        sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
-        return
-    _bench_report(calib, out_dir, "sensor-calibration", False, meta)
-    _bench_report(table, out_dir, "sensor-estimation", False, meta)
-    _bench_report(reliability, out_dir, "sensor-reliability", False, meta)
+    tables = {"calibration": calib, "estimation": table, "reliability": reliability}
+    _bench_reports(tables, out_dir, "sensor", json_out, meta)
 
 
 @bench_app.command("insertion")
