@@ -342,19 +342,12 @@ def replay(
     Exit 0 when every log replayed, 2 when any could not be read."""
     from cell.logs.replay import changed_decision, logs_to_replay, replay_or_refusal
     from cell.runner import resolve_cell, resolve_recipe
-    from cell.session import is_session
 
     missing = [p for p in paths if not p.exists()]
     if missing:
         _fail(f"{missing[0]}: no such run log or folder")
-    sessions = [p for p in paths if p.is_dir() and is_session(p)]
-    if sessions:
-        if len(sessions) != len(paths):
-            _fail("give recorded sessions or run logs, not both")
-        _replay_sessions(sessions, recipe, cell, calibration, json_out)
+    if _replayed_as_sessions(paths, recipe, cell, calibration, json_out):
         return
-    if calibration is not None:
-        _fail("--calibration is for recorded sessions (cell replay SESSION_FOLDER)")
     try:
         recipe_path = resolve_recipe(recipe) if recipe else None
         cell_path = resolve_cell(cell) if cell else None
@@ -401,6 +394,23 @@ def replay(
                       f"{' (estimate refused)' if r.replayed is None else ''}",
                       highlight=False)  # fmt: skip
     raise typer.Exit(2 if bad else 0)
+
+
+def _replayed_as_sessions(paths: list[Path], recipe: str | None, cell: str | None,
+                          calibration: Path | None, json_out: bool) -> bool:  # fmt: skip
+    """Replay ``paths`` if they are recorded sessions (True), or leave them to the log
+    replay (False); a mix of both, or --calibration for logs, is refused."""
+    from cell.session import is_session
+
+    sessions = [p for p in paths if p.is_dir() and is_session(p)]
+    if sessions and len(sessions) != len(paths):
+        _fail("give recorded sessions or run logs, not both")
+    if sessions:
+        _replay_sessions(sessions, recipe, cell, calibration, json_out)
+        return True
+    if calibration is not None:
+        _fail("--calibration is for recorded sessions (cell replay SESSION_FOLDER)")
+    return False
 
 
 def _replay_sessions(folders: list[Path], recipe: str | None, cell: str | None,
