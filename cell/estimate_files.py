@@ -89,6 +89,14 @@ def estimator_settings(cell: CellConfig, calibration: Path | None) -> tuple[str,
     return "touch2insert", params
 
 
+def build_estimator(recipe: ConnectorRecipe, cell: CellConfig, calibration: Path | None):
+    """The cell's estimator (on ``calibration`` if given), built and connected."""
+    name, params = estimator_settings(cell, calibration)
+    estimator = registry.load("estimator", name)(dict(params), PluginContext(recipe, 0, None))
+    estimator.connect()
+    return estimator
+
+
 def estimate_files(
     peg: Path,
     hole: Path,
@@ -97,8 +105,10 @@ def estimate_files(
     cell: CellConfig,
     calibration: Path | None = None,
     mm_per_pixel: float | None = None,
+    estimator=None,
 ) -> FileEstimate:
-    """The estimate of the hole's pose from three image files (module doc)."""
+    """The estimate of the hole's pose from three image files (module doc); ``estimator``:
+    one :func:`build_estimator` made for these settings, to reuse over many touches."""
     scale, scale_from = frame_scale(cell, calibration, mm_per_pixel)
     frames = [read_frame(peg, "peg", scale), read_frame(hole, "hole", scale),
               read_frame(background, None, scale)]  # fmt: skip
@@ -109,14 +119,16 @@ def estimate_files(
                           for p, f in zip(paths, frames, strict=True))  # fmt: skip
         raise TactileImageError(f"the three frames must be one size: {sizes}")
     name, params = estimator_settings(cell, calibration)
-    estimator = registry.load("estimator", name)(dict(params), PluginContext(recipe, 0, None))
+    own = estimator is None  # built here, closed here; a caller's is reused as it is
+    if estimator is None:
+        estimator = build_estimator(recipe, cell, calibration)
     try:
-        estimator.connect()
         if hasattr(estimator, "prepare"):  # as the cell does, once it has the background
             estimator.prepare(frames[2])
         estimate = estimator.estimate(*frames)
     finally:
-        estimator.close()
+        if own:
+            estimator.close()
     why, _ = retouch_reason(estimate, recipe.process)
     return FileEstimate(estimate, name, params, scale, scale_from, why, frames[1])
 
@@ -174,11 +186,15 @@ def replay_session(folder: Path, recipe: ConnectorRecipe | None, cell: CellConfi
     meta, touches = read_session(folder)
     recipe = recipe or load_recipe(resolve_recipe(str(meta.get("recipe", ""))))
     out = []
-    for t in touches:
-        try:
-            found = estimate_files(t.peg, t.hole, t.background, recipe, cell, calibration,
-                                   float(meta["mm_per_pixel"]))  # fmt: skip
-            out.append(SessionReplay(t.hole, found))
-        except CellError as exc:
-            out.append(SessionReplay(t.hole, None, str(exc)))
+    estimator = build_estimator(recipe, cell, calibration)  # once for the whole session
+    try:
+        for t in touches:
+            try:
+                found = estimate_files(t.peg, t.hole, t.background, recipe, cell, calibration,
+                                       float(meta["mm_per_pixel"]), estimator)  # fmt: skip
+                out.append(SessionReplay(t.hole, found))
+            except CellError as exc:
+                out.append(SessionReplay(t.hole, None, str(exc)))
+    finally:
+        estimator.close()
     return out
