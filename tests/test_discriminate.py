@@ -71,3 +71,23 @@ def test_placements_that_agree_have_nothing_to_decide():
     peg_mask, hole_fill, peg_pts, _ = _case(pose)
     verdict = discriminate.compare(peg_mask, MM_PER_PX, hole_fill, MM_PER_PX, pose, pose, peg_pts)
     assert verdict.pixels == (0, 0) and not verdict.decided and verdict.where_mm is None
+
+
+def test_a_rival_that_won_is_not_measured_against_its_own_copies():
+    truth = SE2(0.7, -0.4, 20.0)
+    peg_mask, hole_fill, peg_pts, turned = _case(truth)
+    copy = SE2(truth.x_mm + 0.01, truth.y_mm, truth.theta_deg + 0.2)  # another start, converged
+    measured = []
+
+    def measure(a, b):
+        measured.append((a, b))
+        return discriminate.compare(peg_mask, MM_PER_PX, hole_fill, MM_PER_PX, a, b, peg_pts)
+
+    def same(a, b):
+        return abs(a.x_mm - b.x_mm) < 0.05 and abs(a.theta_deg - b.theta_deg) < 1.0
+
+    decision = discriminate.tournament(turned, [truth, copy], measure, same=same)
+    assert decision.winner is truth and decision.undecided is None
+    assert len(measured) == 1  # the copy was passed over, not read as undecided
+    unguarded = discriminate.tournament(turned, [truth, copy], measure)
+    assert unguarded.undecided is copy  # what the cell did before: refused a decided pose

@@ -173,11 +173,16 @@ class Decision:
     evidence: float | None
 
 
-def tournament(best: SE2, rivals: list[SE2], measure) -> Decision:
+def tournament(best: SE2, rivals: list[SE2], measure, same=None) -> Decision:
     """Compare ``best`` with each rival in turn by ``measure(a, b) -> Verdict``; the winner of
-    each comparison meets the next rival. Stops at the first comparison that is undecided."""
+    each comparison meets the next rival. Stops at the first comparison that is undecided.
+    A rival that ``same(winner, rival)`` says places the part as the current winner does is
+    passed over: once a rival has won, the other starts that converged onto it are no
+    contest (measured, they disagree nowhere and would read as undecided)."""
     winner, weakest = best, None
     for rival in rivals:
+        if same is not None and same(winner, rival):
+            continue
         verdict = measure(winner, rival)
         if not verdict.decided:
             return Decision(winner, rival, verdict.where_mm, verdict.evidence)

@@ -65,6 +65,11 @@ from plugins.estimator.registration import (
 from plugins.estimator.settings import Touch2InsertParams
 from plugins.sensor.heightmap import pixel_to_mm
 
+#: how far (mm) the outline fit may move where the winner lands the part and still be its
+#: basin, and how far (deg) it may turn it (see Touch2InsertEstimator._outline_refined)
+BASIN_MM = 0.5
+BASIN_DEG = 20.0
+
 
 def _same_placement(
     a: SE2, b: SE2, anchor: np.ndarray, symmetry: Symmetry, mm: float = 0.25, deg: float = 5.0
@@ -290,15 +295,27 @@ class Touch2InsertEstimator(Estimator):
             boundary_fit.outline_points(peg_mask, peg_mm_per_pixel, step=2),
         )
 
-    def _outline_refined(self, transform: SE2, masks: _TouchMasks, basin: bool = True) -> SE2:
+    def _outline_refined(
+        self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray | None = None
+    ) -> SE2:
         """``transform`` refined on the outlines (:mod:`plugins.estimator.boundary_fit`);
-        unchanged when the fit lacks points or, with ``basin``, leaves ICP's basin (0.5 mm,
-        5°: the winner keeps its place; a rival may fall onto another)."""
+        unchanged when the fit lacks points or, with ``anchor`` (the peg cloud's centre, (2,),
+        mm), leaves ICP's basin: the winner keeps its place, while a rival may fall onto
+        another. The basin is where the part lands, not the frame's origin (a turn about a
+        part 4 mm off the origin moves the origin's image by more than the part): the anchor
+        lands within ``BASIN_MM`` and the turn is within ``BASIN_DEG``, or a quarter of the
+        symmetry's period if less (a quarter turn of a square is another placement, never a
+        ripple). ICP's lattice ripples stop it up to about 9° off (development poses)."""
         fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, transform)
-        moved = np.hypot(fit.transform.x_mm - transform.x_mm, fit.transform.y_mm - transform.y_mm)
-        turned = abs(wrap_deg(fit.transform.theta_deg - transform.theta_deg))
-        if not np.isfinite(fit.rms_mm) or (basin and (moved > 0.5 or turned > 5.0)):
+        if not np.isfinite(fit.rms_mm):
             return transform
+        if anchor is not None:
+            landed = fit.transform.apply(anchor[None])[0] - transform.apply(anchor[None])[0]
+            turned = abs(wrap_deg(fit.transform.theta_deg - transform.theta_deg))
+            period = self.recipe.symmetry.period_deg
+            limit_deg = min(BASIN_DEG, period / 4.0) if period else BASIN_DEG
+            if np.hypot(*landed) > BASIN_MM or turned > limit_deg:
+                return transform
         return fit.transform
 
     def _turned_by_outline(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
@@ -306,7 +323,7 @@ class Touch2InsertEstimator(Estimator):
         clouds' lattices blur), about where it lands the peg cloud's centre ``anchor`` (2,),
         mm: the filled clouds' centring is robust to how far short of its walls the gel
         bulges, the outline's is not."""
-        turned = self._outline_refined(transform, masks)
+        turned = self._outline_refined(transform, masks, anchor)
         if turned is transform:
             return transform
         landed = transform.apply(anchor[None])[0]
@@ -326,6 +343,7 @@ class Touch2InsertEstimator(Estimator):
                 masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
                 masks.hole_mm_per_pixel, a, b, peg_pts, ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
             ),
+            same=lambda a, b: _same_placement(a, b, peg_pts.mean(axis=0), self.recipe.symmetry),
         )  # fmt: skip
 
     def _ratio(self, transform: SE2, grids: CloudGrids) -> float:
@@ -461,7 +479,7 @@ class Touch2InsertEstimator(Estimator):
         rival_turn_deg, retouch_at_mm)."""
         anchor = peg_pts.mean(axis=0)
         # a rival the outline fit brings onto the winner was a ripple of ICP, not a rival
-        close = [self._outline_refined(r, masks, basin=False) for _, r in close_rivals]
+        close = [self._outline_refined(r, masks) for _, r in close_rivals]
         close = [
             r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
         ]
