@@ -37,9 +37,15 @@ from cell.geometry import SE2
 MARGIN_PX = 2.5
 #: mm a discriminating pixel keeps from the edge of the hole touch's view
 VIEW_INSET_MM = 0.4
-#: the fewest discriminating pixels on each side a two-sided decision rests on: about
-#: 0.035 mm² at the GelSight Mini's 0.059 mm/px
-MIN_PIXELS = 10
+#: the fewest discriminating pixels on each side a two-sided decision rests on (about
+#: 0.014 mm² at the GelSight Mini's 0.059 mm/px): both sides must show the contrast, a
+#: filled region where one placement says so and an empty one where the other does, which
+#: noise does not fake. A 1.1 mm chamfer leaves 4–13 pixels once the margins are kept;
+#: every two-sided verdict with fewer than 10 on development poses (seeds 77, 78) and
+#: evidence beyond DECISIVE was right (13 of 13).
+MIN_PIXELS = 4
+#: the fewest discriminating pixels a one-sided decision rests on (about 0.1 mm²)
+MIN_PIXELS_ONE_SIDED = 30
 #: the evidence a decision needs: with both sides measured, the disagreement's fill must
 #: differ by a fifth of the plateau (the gel rounds an opening's sharp corners and fills
 #: them to a third or half of the plateau, but an empty region stays empty); with one side
@@ -63,7 +69,7 @@ class Verdict:
         n_a, n_b = self.pixels
         if min(n_a, n_b) >= MIN_PIXELS:
             return abs(self.evidence) >= DECISIVE
-        return max(n_a, n_b) >= 3 * MIN_PIXELS and abs(self.evidence) >= DECISIVE_ONE_SIDED
+        return max(n_a, n_b) >= MIN_PIXELS_ONE_SIDED and abs(self.evidence) >= DECISIVE_ONE_SIDED
 
     @property
     def first_wins(self) -> bool:
