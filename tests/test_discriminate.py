@@ -91,3 +91,25 @@ def test_a_rival_that_won_is_not_measured_against_its_own_copies():
     assert len(measured) == 1  # the copy was passed over, not read as undecided
     unguarded = discriminate.tournament(turned, [truth, copy], measure)
     assert unguarded.undecided is copy  # what the cell did before: refused a decided pose
+
+
+def test_the_outline_basin_is_where_the_part_lands_not_the_frames_origin():
+    from cell.symmetry import Symmetry
+    from plugins.estimator.touch2insert import in_basin
+
+    anchor = np.array([3.5, 3.0])  # the part 4.6 mm off the sensor's centre
+    start = SE2(0.0, 0.0, 0.0)
+    ripple = SE2.from_matrix(  # turned 8° about the part: ICP's lattice ripple
+        (SE2(*anchor, 0.0) @ SE2(0.0, 0.0, 8.0) @ SE2(*-anchor, 0.0)).as_matrix()
+    )
+    assert np.hypot(ripple.x_mm, ripple.y_mm) > 0.5  # the origin's image moved far
+    assert in_basin(ripple, start, anchor, Symmetry(1))
+    assert not in_basin(ripple, start, anchor, Symmetry(24))  # a quarter of 15° is 3.75°
+    slid = SE2(0.6, 0.0, 0.0)
+    assert not in_basin(slid, start, anchor, Symmetry(1))
+    assert not in_basin(
+        SE2.from_matrix((SE2(*anchor, 0.0) @ SE2(0.0, 0.0, 25.0) @ SE2(*-anchor, 0.0)).as_matrix()),
+        start,
+        anchor,
+        Symmetry(1),
+    )

@@ -83,6 +83,17 @@ def _same_placement(
     return bool(near and symmetry.residual_deg(a.theta_deg - b.theta_deg) <= deg)
 
 
+def in_basin(moved: SE2, start: SE2, anchor: np.ndarray, symmetry: Symmetry) -> bool:
+    """Whether ``moved`` stays in the basin of ``start``: where they land the peg cloud's
+    centre ``anchor`` (2,), mm, is within ``BASIN_MM``, and they differ by at most
+    ``BASIN_DEG`` or a quarter of the symmetry's period if less."""
+    landed = moved.apply(anchor[None])[0] - start.apply(anchor[None])[0]
+    turned = abs(wrap_deg(moved.theta_deg - start.theta_deg))
+    period = symmetry.period_deg
+    limit_deg = min(BASIN_DEG, period / 4.0) if period else BASIN_DEG
+    return bool(np.hypot(*landed) <= BASIN_MM and turned <= limit_deg)
+
+
 def _require_points(peg_pts: np.ndarray, hole_pts: np.ndarray, least: int = 10) -> None:
     """Refuse clouds too sparse to register."""
     if len(peg_pts) < least:
@@ -309,13 +320,10 @@ class Touch2InsertEstimator(Estimator):
         fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, transform)
         if not np.isfinite(fit.rms_mm):
             return transform
-        if anchor is not None:
-            landed = fit.transform.apply(anchor[None])[0] - transform.apply(anchor[None])[0]
-            turned = abs(wrap_deg(fit.transform.theta_deg - transform.theta_deg))
-            period = self.recipe.symmetry.period_deg
-            limit_deg = min(BASIN_DEG, period / 4.0) if period else BASIN_DEG
-            if np.hypot(*landed) > BASIN_MM or turned > limit_deg:
-                return transform
+        if anchor is not None and not in_basin(
+            fit.transform, transform, anchor, self.recipe.symmetry
+        ):
+            return transform
         return fit.transform
 
     def _turned_by_outline(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
