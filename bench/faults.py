@@ -256,6 +256,9 @@ def _loopback_cell(base: Path, folder: Path, ft: str) -> Path:
             "kind": "ati_netcan",
             "interface": "virtual",
             "channel": "loopback:ati_netcan",
+            # the simulator is a thread of this process: beside CPU burners it may answer
+            # later than a real box's 50 ms (the faults injected are replies, not delays)
+            "timeout_s": 0.5,
         }
     path = folder / f"faults_loopback_{ft}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
