@@ -344,6 +344,7 @@ class Touch2InsertEstimator(Estimator):
     ) -> discriminate.Decision:
         """Measure ``best`` against each close rival where they disagree, keeping the winner
         of each comparison; the first comparison the measurement cannot decide stops it."""
+        anchor = peg_pts.mean(axis=0)
         return discriminate.tournament(
             best,
             rivals,
@@ -351,7 +352,7 @@ class Touch2InsertEstimator(Estimator):
                 masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
                 masks.hole_mm_per_pixel, a, b, peg_pts, ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
             ),
-            same=lambda a, b: _same_placement(a, b, peg_pts.mean(axis=0), self.recipe.symmetry),
+            same=lambda a, b: _same_placement(a, b, anchor, self.recipe.symmetry),
         )  # fmt: skip
 
     def _ratio(self, transform: SE2, grids: CloudGrids) -> float:
