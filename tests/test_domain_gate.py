@@ -10,6 +10,7 @@ import pytest
 
 from bench.datasets import POSE_SETS, touch_dataset
 from bench.other_sensor import OTHER_SENSOR, SensorTransform, transformed_dataset
+from cell.geometry import SE2
 from plugins.estimator.domain_gate import domain_problems
 from plugins.estimator.gradient_models import WEIGHTS_DIR
 from plugins.estimator.photometric import match_illumination
@@ -68,3 +69,16 @@ def test_a_frame_without_contact_is_refused_as_too_light(domain, touches):
     bg = ds.background().image
     (found,) = [domain_problems(domain, bg.copy(), bg, "hole")]
     assert found == [found[0]] and "no contact, or too light a press" in found[0]
+
+
+def test_colours_near_the_border_where_no_press_was_centred_are_not_counted(domain, recipes):
+    # a development pose (never the grid): the RJ45 opening's wall runs 20 px from the view's
+    # bottom edge, where the sensor answers its slopes with colours no ball press showed
+    ds = touch_dataset(recipes["rj45"], [SE2(3.61, 2.35, 0.0)], 81)
+    bg = ds.background().image
+    hole = match_illumination(ds.frames(0)[1].image, bg)
+    assert domain["press_centre_box_px"][1] < hole.shape[0] - 30
+    assert domain_problems(domain, hole, bg, "hole") == []
+    whole_frame = {k: v for k, v in domain.items() if k != "press_centre_box_px"}
+    (problem,) = domain_problems(whole_frame, hole, bg, "hole")
+    assert "colours the calibration's presses never showed" in problem

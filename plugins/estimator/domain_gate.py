@@ -11,7 +11,10 @@ they lie outside it, the estimate is refused with the reason (:func:`domain_prob
 - **contact colour**: the share of the contact's pixels whose colour difference from the
   background (a point in RGB, binned) none of the calibration's presses showed: another
   LED set or camera answers a slope with other colours (a ball shows every slope direction,
-  so a part's colours lie among a ball's on the same sensor);
+  so a part's colours lie among a ball's on the same sensor). A ball shows every slope
+  direction only around its centre, and the sensor answers a slope with other colours near
+  its border, so only contact pixels inside the box of the presses' centres are counted:
+  elsewhere the calibration says nothing;
 - **contact contrast**: the strongest difference in the frame, against the range the
   calibration's presses spanned (a faint or a saturated touch).
 
@@ -91,10 +94,16 @@ def _with_neighbours(bins: np.ndarray) -> np.ndarray:
 def domain_statistics(background: np.ndarray, presses: list[np.ndarray]) -> dict[str, Any]:
     """What a calibration's frames looked like: its background and its presses."""
     bins, peaks = [], []
+    centres = []
     for image in presses:
         diff = _difference(image, background)
-        bins.append(colour_bins(diff, contact_pixels(diff)))
+        where = contact_pixels(diff)
+        bins.append(colour_bins(diff, where))
         peaks.append(float(np.abs(diff).sum(axis=2).max()))
+        if where.any():  # the median of the contact's pixels: stray border pixels do not move it
+            centres.append(np.median(np.argwhere(where), axis=0))
+    h, w = background.shape[:2]
+    (r0, c0), (r1, c1) = (np.min(centres, 0), np.max(centres, 0)) if centres else ((0, 0), (h, w))
     return {
         "background_mean_rgb": background.reshape(-1, 3)
         .astype(float)
@@ -103,6 +112,7 @@ def domain_statistics(background: np.ndarray, presses: list[np.ndarray]) -> dict
         .tolist(),
         "background_shading": shading_grid(background).astype(float).round(4).tolist(),
         "contact_colour_bins": np.unique(np.concatenate(bins)).tolist(),
+        "press_centre_box_px": [int(r0), int(np.ceil(r1)), int(c0), int(np.ceil(c1))],
         "contact_peak_p5_p50_p95": np.percentile(peaks, [5, 50, 95])
         .astype(float)
         .round(1)
@@ -132,6 +142,11 @@ def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.nd
         )
     diff = _difference(frame, background)
     where = contact_pixels(diff)
+    if "press_centre_box_px" in domain:  # a record without the box (older): the whole frame
+        r0, r1, c0, c1 = domain["press_centre_box_px"]
+        inside = np.zeros_like(where)
+        inside[r0 : r1 + 1, c0 : c1 + 1] = True
+        where &= inside
     if where.sum() >= 50:
         seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))
         unseen = float(np.mean(~np.isin(colour_bins(diff, where), seen)))
