@@ -24,6 +24,7 @@ from bench.estimation_tasks import CHUNKS_PER_CPU, chunks
 from cell.contracts import Estimate, PluginContext
 from cell.errors import CellError
 from cell.executor import Executor, worker_cached
+from cell.failures import count_causes, first_of_each
 from cell.geometry import SE2, pose_error
 from plugins.estimator.gradient_models import load_model
 from plugins.estimator.photometric import match_illumination
@@ -509,8 +510,20 @@ def estimation_table(
                 name = f"{t2i_method(m, precision)}+retouch"
                 results[(name, ds.recipe.name)] = errs
                 table.rows.append(estimation_row(name, ds.recipe, errs, {"re-touched": n}))
-    table.notes += ESTIMATION_NOTES
+    table.notes += ESTIMATION_NOTES + failure_notes(results)
     return table, results
+
+
+def failure_notes(results: dict[tuple[str, str], list[PoseError]]) -> list[str]:
+    """Why estimates failed, per (method, connector): each category of cause (the cell's
+    grouping rule, :func:`cell.failures.cause_category`) counted, with its first in full."""
+    notes = []
+    for (method, connector), errors in results.items():
+        causes = [f"estimate: {e.failed}" for e in errors if e.failed]
+        first = first_of_each(causes)
+        for category, n in count_causes(causes).items():
+            notes.append(f"failed, {connector} {method}: {n} × {first[category]}")
+    return notes
 
 
 REFERENCE_MODEL = "cnn"

@@ -261,3 +261,22 @@ def test_retouch_benchmark_touches_a_cut_opening_again_centred_and_scores_that(
     # both of the cut pose's estimates are timed, the uncut one's once
     assert [e.seconds for e in one] == [1.0, 1.0] and [e.seconds for e in two] == [2.0, 1.0]
     assert len(list(tmp_path.glob("usb_c-*.npz"))) == 2  # the re-touch is rendered and cached
+
+
+def test_the_estimation_table_says_why_estimates_failed_grouped_by_the_cells_rule():
+    from bench.evaluation import PoseError, failure_notes
+
+    gate = "frames outside the calibration's domain: {}% of the hole contact's pixels"
+    errors = [
+        PoseError(10.0, 180.0, 0.1, gate.format(16)),
+        PoseError(0.05, 0.4, 0.1),
+        PoseError(10.0, 180.0, 0.1, gate.format(21)),
+        PoseError(10.0, 180.0, 0.1, "only 3 peg points above the height threshold"),
+    ]
+    notes = failure_notes({("touch2insert[cnn]", "rj45"): errors})
+    assert notes == [
+        f"failed, rj45 touch2insert[cnn]: 2 × estimate: {gate.format(16)}",
+        "failed, rj45 touch2insert[cnn]: 1 × estimate: only 3 peg points above the height "
+        "threshold",
+    ]
+    assert failure_notes({("touch2insert[cnn]", "rj45"): errors[1:2]}) == []

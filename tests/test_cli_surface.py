@@ -205,7 +205,7 @@ def _json_args(name: str, folder: Path) -> list[str] | None:
         "logs stats": ["--log-dir", str(logs)],
         "logs verify": ["--log-dir", str(logs)],
         "logs prune": ["--log-dir", str(logs), "--max-age-days", "3650", "--dry-run"],
-        "bench serve": ["--parts", "2", "--rounds", "1"],
+        "bench serve": ["--parts", "2", "--rounds", "1", "--repeats", "1"],
     }[name]  # fmt: skip
 
 

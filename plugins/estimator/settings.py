@@ -37,6 +37,12 @@ class Touch2InsertParams(PluginParams):
     threads: int = Field(2, ge=1)
     precision: Literal[PRECISIONS] = "float32"  # type: ignore[valid-type]
     ambiguity_margin: Annotated[FiniteNonNegative, Field(lt=1.0)] = 0.03
+    #: a forbidden-turn rival within this margin (inlier ratio) of the winner is measured where
+    #: the two disagree, even beyond ``ambiguity_margin``: the ratio is scored on the same hole
+    #: cloud, which loses an opening's features near the view's edge, so a lead of a few
+    #: percent may rest on the landing, not the feature; a rival the measurement cannot rule
+    #: out makes the estimate ambiguous. Not below ``ambiguity_margin``.
+    measure_margin: Annotated[FiniteNonNegative, Field(lt=1.0)] = 0.1
     subsample_mm: FinitePositive = 0.12
     #: Gaussian width (mm) of the reference surface that removes integration drift (see
     #: filtering.masked_level); None = the paper's global levels
@@ -45,6 +51,16 @@ class Touch2InsertParams(PluginParams):
     plateau_fraction: Annotated[FinitePositive, Field(lt=1.0)] = 0.6
     plateau_radius_mm: FinitePositive = 0.8
     height_floor_mm: FiniteNonNegative = 0.1
+
+    @model_validator(mode="after")
+    def _measure_margin_covers_the_ambiguity_margin(self) -> Touch2InsertParams:
+        if self.measure_margin < self.ambiguity_margin:
+            raise ValueError(
+                f"measure_margin {self.measure_margin:g} is below ambiguity_margin "
+                f"{self.ambiguity_margin:g}: a rival that makes the estimate ambiguous must be "
+                "measured"
+            )
+        return self
 
     @model_validator(mode="after")
     def _calibration_names_its_model(self) -> Touch2InsertParams:

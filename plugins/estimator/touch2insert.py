@@ -11,13 +11,13 @@
    hypothesis with the highest inlier ratio gives ``T_sp_sh``.
 
 4. Decide (beyond the paper): twins are judged by the part's symmetry, computed from its
-   drawing; the winner and every rival within ``ambiguity_margin`` are refined on the
+   drawing; the winner and every rival within ``measure_margin`` are refined on the
    outlines (:mod:`plugins.estimator.boundary_fit`), and a rival left standing is ruled out
    by measuring the hole touch where the two disagree
    (:mod:`plugins.estimator.discriminate`), or the estimate is ambiguous.
 
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
-that is not a twin; ``ambiguous`` flags a margin below ``ambiguity_margin`` that the
+that is not a twin; ``ambiguous`` flags a rival within ``measure_margin`` that the
 measurement could not decide (``rival_turn_deg`` then says by how much the estimate could be
 turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the measurement).
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
@@ -150,6 +150,7 @@ class Touch2InsertEstimator(Estimator):
         self._pool = ThreadPoolExecutor(2) if self.threads >= 2 else None
         self._preparing: Future | None = None  # the background started by prepare()
         self.ambiguity_margin = p.ambiguity_margin
+        self.measure_margin = p.measure_margin
         self.subsample_mm = p.subsample_mm
         self.level_sigma_mm = p.level_sigma_mm
         self.threshold = p.threshold
@@ -419,7 +420,7 @@ class Touch2InsertEstimator(Estimator):
         With ``hole_mm_per_pixel`` (the hole frame's scale) it also tells whether the hole
         cloud reaches the edge of the hole map's view (``opening_cut_by_view``). With both
         scales, a rival that the part's symmetry does not allow and that scores within
-        ``ambiguity_margin`` is decided by measurement where the two disagree
+        ``measure_margin`` is decided by measurement where the two disagree
         (:mod:`plugins.estimator.discriminate`); undecided, the estimate is ambiguous and
         names where a re-touch would see the difference (``retouch_at_mm``).
         """
@@ -442,7 +443,7 @@ class Touch2InsertEstimator(Estimator):
             proc.icp_inlier_distance_mm,
             max(0.5, 5 * proc.icp_inlier_distance_mm),
             self.recipe.symmetry,
-            close_margin=self.ambiguity_margin,
+            close_margin=self.measure_margin,
         )
         transform, ratio = best.transform, best.inlier_ratio
         ambiguous = rival.margin < self.ambiguity_margin
@@ -456,7 +457,7 @@ class Touch2InsertEstimator(Estimator):
         if peg_mm_per_pixel and hole_mm_per_pixel:
             masks = self._masks(peg_h, peg_mm_per_pixel, hole_h, hole_mm_per_pixel, grids)
             transform = self._turned_by_outline(transform, masks, anchor)
-        if ambiguous and rival.close and masks is not None:
+        if rival.close and masks is not None:
             settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
             transform, ambiguous, evidence, rival_turn, retouch_at = settled
         if transform is not best.transform:
@@ -487,14 +488,19 @@ class Touch2InsertEstimator(Estimator):
         by measurement where they disagree; returns (transform, ambiguous, evidence,
         rival_turn_deg, retouch_at_mm)."""
         anchor = peg_pts.mean(axis=0)
-        # a rival the outline fit brings onto the winner was a ripple of ICP, not a rival
+        # each placement is measured at its own best landing (the outline fit's): ICP's can
+        # be off by half a millimetre when part of the opening is weak near the view's edge,
+        # and a comparison would then measure the offset, not the turn. A rival the fit brings
+        # onto the winner was a ripple of ICP, not a rival.
         close = [self._outline_refined(r, masks) for _, r in close_rivals]
         close = [
             r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
         ]
-        decision = self._decide(transform, close, masks, peg_pts)
-        loser = transform if decision.winner is not transform else None
-        winner = decision.winner
+        measured = self._outline_refined(transform, masks)
+        decision = self._decide(measured, close, masks, peg_pts)
+        kept = decision.winner is measured  # the winner keeps ICP's landing and the fit's turn
+        loser = transform if not kept else None
+        winner = transform if kept else decision.winner
         rival_turn, retouch_at = None, None
         if decision.undecided is not None:
             rival_turn = wrap_deg(decision.undecided.theta_deg - winner.theta_deg)
