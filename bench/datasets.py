@@ -74,6 +74,19 @@ def edge_poses(seed: int, count: int, inner_mm: float = 3.0, offset_mm: float = 
     return poses
 
 
+def inner_poses(seed: int, count: int, offset_mm: float = 2.5) -> list[SE2]:
+    """``count`` development poses with the opening in view: Δx, Δy ~ U(−offset_mm,
+    offset_mm) mm and Δθ a multiple of 45° drawn uniformly (the turns at which an outline lies
+    along the sensor's pixel lattice, as on the grid; its offsets are not drawn from it),
+    drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(count):
+        x, y = rng.uniform(-offset_mm, offset_mm), rng.uniform(-offset_mm, offset_mm)
+        poses.append(SE2(float(x), float(y), float(45 * rng.integers(0, 8))))
+    return poses
+
+
 def grid_subset(count: int) -> list[SE2]:
     """``count`` poses of :func:`paper_grid`: a fixed subset, the same for every seed."""
     grid = paper_grid()
@@ -82,11 +95,12 @@ def grid_subset(count: int) -> list[SE2]:
 
 
 #: Pose sets by name → f(seed, count) → poses. ``grid`` is the paper's (the measuring set);
-#: ``random`` and ``edge`` are the development sets parameters are chosen on.
+#: ``random``, ``edge`` and ``inner`` are the development sets parameters are chosen on.
 POSE_SETS: dict[str, Callable[[int, int], list[SE2]]] = {
     "grid": lambda seed, count: grid_subset(count),
     "random": random_poses,
     "edge": edge_poses,
+    "inner": inner_poses,
 }
 
 

@@ -31,6 +31,9 @@ def test_development_pose_sets_are_seeded_and_span_the_grid_range():
     assert ((near_edge[:, 2] >= 0) & (near_edge[:, 2] < 360)).all()
     assert POSE_SETS["grid"](1000, 512) == paper_grid()
     assert POSE_SETS["grid"](5, 16) == POSE_SETS["grid"](1000, 16)  # the same subset per seed
+    inner = np.array([(p.x_mm, p.y_mm, p.theta_deg) for p in POSE_SETS["inner"](86, 64)])
+    assert np.abs(inner[:, :2]).max() <= 2.5 and set(inner[:, 2]) == set(range(0, 360, 45))
+    assert not {tuple(p) for p in inner} & {(p.x_mm, p.y_mm, p.theta_deg) for p in paper_grid()}
 
 
 def test_dataset_cache_hit_gives_identical_noisy_frames(tmp_path, monkeypatch, recipes):

@@ -129,8 +129,10 @@ def bench_estimation(
     pose_set: str = typer.Option(
         "grid",
         help="grid: the paper's; random: Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°; edge: |Δx|, "
-        "|Δy| ~ U(3, 4) mm (openings run off the view). random and edge are development sets, "
-        "drawn from --seed, for choosing parameters (e.g. --pose-set random --seed 77 --poses 48)",
+        "|Δy| ~ U(3, 4) mm (openings run off the view); inner: Δx, Δy ~ U(−2.5, 2.5) mm, Δθ a "
+        "multiple of 45° (openings in view, lattice-aligned turns). random, edge and inner are "
+        "development sets, drawn from --seed, for choosing parameters (e.g. --pose-set random "
+        "--seed 77 --poses 48)",
     ),
     method: list[str] = typer.Option(
         list(ESTIMATION_METHODS),
