@@ -335,7 +335,7 @@ def retouched_errors(
 ) -> tuple[list[PoseError], int]:
     """touch2insert as the cell runs it (:func:`cell.sequence.retouch_reason`): an estimate
     that is doubtful (low confidence, ambiguous) or whose opening ran out of the view is
-    touched again, centred as :func:`cell.sequence.retouch_centre_mm` says, up to the
+    touched again, centred and turned as :func:`cell.sequence.retouch_pose` says, up to the
     recipe's ``retouch_retries``; the last estimate counts. One still doubtful then is a
     failure (the cell aborts); one still cut is inserted on.
 
@@ -344,7 +344,7 @@ def retouched_errors(
     the per-pose errors (seconds: all of that pose's estimates) and how many poses were
     re-touched.
     """
-    from cell.sequence import retouch_centre_mm, retouch_reason
+    from cell.sequence import half_view_mm, retouch_pose, retouch_reason
 
     process, symmetry = ds.recipe.process, ds.recipe.symmetry
     bg = ds.background()
@@ -366,9 +366,9 @@ def retouched_errors(
             et, er = pose_error(est.T_sp_sh, truth, symmetry)
             why, may_insert = retouch_reason(est, process)
             out[i] = PoseError(et, er, spent[i], "", est.T_sp_sh, may_insert)
-            centre = retouch_centre_mm(est, process) if why else None
-            if why and touch < process.retouch_retries and centre is not None:
-                moved[i] = SE2(float(centre[0]), float(centre[1]), 0.0).inverse() @ truth
+            pose = retouch_pose(est, process, half_view_mm(hole)) if why else None
+            if why and touch < process.retouch_retries and pose is not None:
+                moved[i] = pose.inverse() @ truth
             elif why and not may_insert:
                 out[i] = PoseError(math.nan, math.nan, spent[i], f"{why} after {touch} re-touches")
             if progress and touch == 0:

@@ -7,7 +7,8 @@
 ``grasp_from_jig`` also touches the peg tip while it sits in the jig (the peg frame), then
 grasps it; ``touch`` presses the hole face at the vision-given nominal pose, shifted by
 ``retouch_offset_mm`` on every re-touch, or centred on the estimated hole when the opening
-ran out of the view (see :func:`retouch_reason`). ``safe`` stops, retracts to the safe height and
+ran out of the view (see :func:`retouch_reason`), turned so that a long opening lies along
+the view's long side (:func:`retouch_pose`). ``safe`` stops, retracts to the safe height and
 releases. Every transition is logged before the next state's work begins.
 """
 
@@ -107,6 +108,60 @@ def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
     if centre is None and len(est.hole_points_mm):
         centre = est.hole_points_mm.mean(axis=0)
     return centre
+
+
+#: mm the opening's estimated footprint should keep from the edge of the next touch's view:
+#: the landing of an estimate cut by the view can be off by about a millimetre along the cut
+#: (development poses), and the whole opening must come into the next view
+FIT_MARGIN_MM = 1.0
+
+
+def half_view_mm(frame: TactileFrame) -> tuple[float, float]:
+    """Half the extent of ``frame``'s view along the sensor's x and y (pixel centres), mm."""
+    h, w = frame.image.shape[:2]
+    return (w - 1) / 2 * frame.mm_per_pixel, (h - 1) / 2 * frame.mm_per_pixel
+
+
+def view_clearance_mm(
+    points_mm: np.ndarray, turn_deg: float, half_view: tuple[float, float]
+) -> float:
+    """How far (mm) points (N, 2) of the sensor frame, seen from a sensor turned by ``turn_deg``
+    about the frame's origin, stay inside a view of half extents ``half_view``; negative
+    when they reach outside it."""
+    q = SE2(0.0, 0.0, turn_deg).inverse().apply(points_mm)
+    return float(min(half_view[0] - np.abs(q[:, 0]).max(), half_view[1] - np.abs(q[:, 1]).max()))
+
+
+def turn_to_fit_view(points_mm: np.ndarray, half_view: tuple[float, float]) -> float:
+    """The turn (degrees, about the sensor's axis) of a touch centred on the origin that best
+    fits ``points_mm`` (N, 2; a footprint in that touch's unturned frame) into a view of half
+    extents ``half_view``: 0 when the footprint keeps ``FIT_MARGIN_MM`` unturned, else the
+    turn among 0 and the footprint's principal axis laid along either side of the view that
+    leaves it the most room (a long opening laid along the view's long side)."""
+    if len(points_mm) < 2 or view_clearance_mm(points_mm, 0.0, half_view) >= FIT_MARGIN_MM:
+        return 0.0
+    rel = points_mm - points_mm.mean(axis=0)
+    _, vectors = np.linalg.eigh(rel.T @ rel)
+    axis = math.degrees(math.atan2(vectors[1, 1], vectors[0, 1]))  # the principal axis
+    long_x = half_view[0] >= half_view[1]
+    lay = axis if long_x else axis - 90.0  # the principal axis along the view's long side
+    candidates = [0.0] + [((lay + k * 90.0 + 90.0) % 180.0) - 90.0 for k in (0, 1)]
+    return max(candidates, key=lambda turn: view_clearance_mm(points_mm, turn, half_view))
+
+
+def retouch_pose(est: Estimate, process, half_view: tuple[float, float]) -> SE2 | None:
+    """Where and how turned the next touch presses, in the last hole-touch sensor frame:
+    centred as :func:`retouch_centre_mm` says and turned as :func:`turn_to_fit_view` says
+    for the opening's estimated footprint (the peg's cross-section where ``est`` puts it),
+    so a long opening the view cut is seen whole. None if the last touch saw nothing."""
+    centre = retouch_centre_mm(est, process)
+    if centre is None:
+        return None
+    turn = 0.0
+    if len(est.peg_points_mm):
+        footprint = est.T_sp_sh.apply(est.peg_points_mm) - centre
+        turn = turn_to_fit_view(footprint, half_view)
+    return SE2(float(centre[0]), float(centre[1]), turn)
 
 
 def mermaid_diagram() -> str:
@@ -252,14 +307,14 @@ class Cycle:
         self._log_pose()
 
     def _retouch_pose(self) -> SE2:
-        """Where the sensor presses on a re-touch: centred as :func:`retouch_centre_mm` says,
-        else (nothing of the hole seen) offset by ``retouch_offset_mm`` in a square pattern
+        """Where the sensor presses on a re-touch: centred and turned as :func:`retouch_pose`
+        says, else (nothing of the hole seen) offset by ``retouch_offset_mm`` in a square pattern
         around the nominal pose."""
         proc, n = self.recipe.process, self.record.retouches
         est = self.record.estimate
-        centre = None if est is None else retouch_centre_mm(est, proc)
-        if centre is not None:
-            return self._T_w_sh @ SE2(float(centre[0]), float(centre[1]), 0.0)
+        pose = None if est is None else retouch_pose(est, proc, half_view_mm(self.record.hole))
+        if pose is not None:
+            return self._T_w_sh @ pose
         ang = math.radians(90.0 * (n - 1))
         step = proc.retouch_offset_mm
         return self.frames.T_w_hole_nominal.to_se2() @ SE2(

@@ -9,7 +9,16 @@ from cell.contracts import Estimate
 from cell.geometry import SE2
 from cell.logs.read import read_log
 from cell.runner import Runner
-from cell.sequence import STATES, mermaid_diagram, retouch_centre_mm, retouch_reason
+from cell.sequence import (
+    FIT_MARGIN_MM,
+    STATES,
+    mermaid_diagram,
+    retouch_centre_mm,
+    retouch_pose,
+    retouch_reason,
+    turn_to_fit_view,
+    view_clearance_mm,
+)
 from tests.conftest import CONNECTORS, SIM_CELL
 from tests.helpers import cell_copy, recipe_copy, states_and_outcome
 
@@ -226,3 +235,44 @@ def test_a_second_estop_during_the_safe_retract_forces_the_stop(tmp_path):
     assert 0 < runner.world.z_ee_mm < 0.5 * runner.cell.frames.safe_height_mm  # held mid-way
     messages = [m.data for m in log.topic("/cell/log")]
     assert any(b"retract interrupted, stop forced" in m for m in messages)
+
+
+MINI_HALF_VIEW = (9.4, 7.05)  # mm: a 320 × 240 view at 0.059 mm per pixel
+
+
+def _bar(length_mm: float, width_mm: float, axis_deg: float) -> np.ndarray:
+    """Points filling a bar centred on the origin, its length along ``axis_deg``."""
+    u, v = np.meshgrid(np.linspace(-length_mm / 2, length_mm / 2, 40),
+                       np.linspace(-width_mm / 2, width_mm / 2, 8))  # fmt: skip
+    return SE2(0.0, 0.0, axis_deg).apply(np.column_stack([u.ravel(), v.ravel()]))
+
+
+def test_a_long_opening_across_the_short_side_of_the_view_is_re_touched_turned_along_it():
+    bar = _bar(14.5, 8.0, 90.0)  # a long opening turned 90°: longer than the short side
+    assert view_clearance_mm(bar, 0.0, MINI_HALF_VIEW) < 0
+    turn = turn_to_fit_view(bar, MINI_HALF_VIEW)
+    assert abs(abs(turn) - 90.0) < 1e-6
+    assert view_clearance_mm(bar, turn, MINI_HALF_VIEW) >= FIT_MARGIN_MM
+    slanted = _bar(16.0, 4.0, 35.0)
+    turn = turn_to_fit_view(slanted, MINI_HALF_VIEW)
+    assert abs(turn - 35.0) < 1e-6  # the bar laid along the view's long side (x)
+
+
+def test_an_opening_that_fits_the_view_is_re_touched_unturned():
+    assert turn_to_fit_view(_bar(9.0, 4.0, 90.0), MINI_HALF_VIEW) == 0.0
+    assert turn_to_fit_view(np.zeros((1, 2)), MINI_HALF_VIEW) == 0.0
+
+
+def test_the_re_touch_pose_centres_on_the_estimated_hole_and_turns_a_cut_long_opening(recipes):
+    proc = recipes["rj45"].process
+    peg = _bar(13.5, 8.0, 0.0)  # the peg's cross-section in the peg-touch frame
+    est = Estimate(
+        SE2(2.0, -4.0, 90.0), 0.97, 0.97, 0.3, False, "t", 0.0, peg_points_mm=peg,
+        hole_points_mm=np.ones((5, 2)), opening_cut_by_view=True,
+    )  # fmt: skip
+    pose = retouch_pose(est, proc, MINI_HALF_VIEW)
+    np.testing.assert_allclose([pose.x_mm, pose.y_mm], est.hole_centre_mm(), atol=1e-9)
+    assert abs(abs(pose.theta_deg) - 90.0) < 1e-6
+    seen = pose.inverse().apply(est.T_sp_sh.apply(peg))  # the footprint in the next view
+    assert np.abs(seen[:, 0]).max() < MINI_HALF_VIEW[0] - FIT_MARGIN_MM
+    assert np.abs(seen[:, 1]).max() < MINI_HALF_VIEW[1] - FIT_MARGIN_MM
