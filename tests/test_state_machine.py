@@ -276,3 +276,16 @@ def test_the_re_touch_pose_centres_on_the_estimated_hole_and_turns_a_cut_long_op
     seen = pose.inverse().apply(est.T_sp_sh.apply(peg))  # the footprint in the next view
     assert np.abs(seen[:, 0]).max() < MINI_HALF_VIEW[0] - FIT_MARGIN_MM
     assert np.abs(seen[:, 1]).max() < MINI_HALF_VIEW[1] - FIT_MARGIN_MM
+
+
+def test_a_cut_rj45_opening_is_re_touched_with_the_sensor_turned_and_then_seen_whole(tmp_path):
+    # development seed 11, cycle 26: the first touch cuts the jack's opening at the view's edge
+    runner = Runner(CONNECTORS / "rj45.yaml", SIM_CELL, seed=11, log_dir=tmp_path)
+    result = runner.run_cycle(26)
+    assert result.outcome == "success" and result.retouches == 1
+    log = read_log(result.log)
+    estimates = [m.json() for m in log.topic("/cell/estimate")]
+    assert [e["opening_cut_by_view"] for e in estimates] == [True, False]
+    turns = [m.json()["T_w_sh"]["theta_deg"] for m in log.topic("/cell/frames")]
+    assert abs((turns[1] - turns[0] + 180.0) % 360.0 - 180.0) > 20.0  # the sensor turned
+    assert result.error["trans_mm"] < 0.2
