@@ -24,13 +24,13 @@ browser:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
 	  echo "chromium not installed: the browser test will be skipped"
 
-# Two pytest-xdist workers, one per core of the CI machine. tests/conftest.py makes each test
-# file an xdist group (its module fixtures built once), the two machine-loading files one group,
-# and puts the slow ones first; groups go out in that order. `pytest` alone runs serially.
+# Two pytest-xdist workers, one per core of the CI machine; a file's tests stay on one worker
+# (--dist loadfile) so its module fixtures are built once, and files go out in collection
+# order (tests/conftest.py puts the slow ones first). `pytest` alone still runs serially.
 TEST_WORKERS ?= 2
 test: $(STAMP) browser
 	$(BIN)/ruff check cell plugins tests
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 diagram: $(STAMP)
 	$(BIN)/cell machine --diagram --output docs/state-machine.mmd

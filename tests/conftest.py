@@ -19,23 +19,23 @@ CONNECTORS = ROOT / "recipes" / "connectors"
 SIM_CELL = ROOT / "recipes" / "cells" / "sim.yaml"
 
 
-#: files that load the whole machine (a CPU burner beside the cell; thirty `cell run`
-#: start-ups killed at random), which slow each other 1.5-2.5x side by side: under `make
-#: test`'s two workers (--dist loadgroup) they share one worker and run one after the other
-CPU_HEAVY_FILES = ("test_fault_matrix.py", "test_crash_safety.py")
-#: then the files whose tests run for a minute or more (measured on 2 cores), slowest first
-SLOW_FILES = ("test_serve.py", "test_cli_surface.py", "test_executor.py", "test_operator_page.py")
+#: the files whose tests run for minutes (measured on 2 cores), slowest first: collected
+#: before the rest so that `make test`'s two workers (--dist loadfile, files in collection
+#: order) start them at once instead of ending the run on one of them alone
+SLOW_FILES_FIRST = (
+    "test_fault_matrix.py",
+    "test_crash_safety.py",
+    "test_serve.py",
+    "test_cli_surface.py",
+    "test_executor.py",
+    "test_operator_page.py",
+)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The heavy and slow files first, keeping every file's own order (workers take work in
-    collection order), each file one xdist group (its module fixtures built once) and the
-    machine-loading files one group together."""
-    rank = {name: i for i, name in enumerate(CPU_HEAVY_FILES + SLOW_FILES)}
+    """Move the slow files' tests to the front, keeping every file's own order."""
+    rank = {name: i for i, name in enumerate(SLOW_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-    for item in items:
-        heavy = item.path.name in CPU_HEAVY_FILES
-        item.add_marker(pytest.mark.xdist_group("cpu-heavy" if heavy else item.path.stem))
 
 
 @pytest.fixture(scope="session")
