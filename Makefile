@@ -25,12 +25,11 @@ browser:
 	  echo "chromium not installed: the browser test will be skipped"
 
 # Two pytest-xdist workers, one per core of the CI machine; a file's tests stay on one worker
-# (--dist loadfile) so its module fixtures are built once, and files go out in collection
-# order (tests/conftest.py puts the slow ones first). `pytest` alone still runs serially.
+# (--dist loadfile) so its module fixtures are built once. `pytest` alone still runs serially.
 TEST_WORKERS ?= 2
 test: $(STAMP) browser
 	$(BIN)/ruff check cell plugins tests
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 diagram: $(STAMP)
 	$(BIN)/cell machine --diagram --output docs/state-machine.mmd

@@ -19,25 +19,6 @@ CONNECTORS = ROOT / "recipes" / "connectors"
 SIM_CELL = ROOT / "recipes" / "cells" / "sim.yaml"
 
 
-#: the files whose tests run for minutes (measured on 2 cores), slowest first: collected
-#: before the rest so that `make test`'s two workers (--dist loadfile, files in collection
-#: order) start them at once instead of ending the run on one of them alone
-SLOW_FILES_FIRST = (
-    "test_fault_matrix.py",
-    "test_crash_safety.py",
-    "test_serve.py",
-    "test_cli_surface.py",
-    "test_executor.py",
-    "test_operator_page.py",
-)
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Move the slow files' tests to the front, keeping every file's own order."""
-    rank = {name: i for i, name in enumerate(SLOW_FILES_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-
-
 @pytest.fixture(scope="session")
 def recipes():
     return {p.stem: load_recipe(p) for p in CONNECTORS.glob("*.yaml")}
