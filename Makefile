@@ -24,12 +24,9 @@ browser:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) ; } || \
 	  echo "chromium not installed: the browser test will be skipped"
 
-# Two pytest-xdist workers, one per core of the CI machine; a file's tests stay on one worker
-# (--dist loadfile) so its module fixtures are built once. `pytest` alone still runs serially.
-TEST_WORKERS ?= 2
 test: $(STAMP) browser
 	$(BIN)/ruff check cell plugins tests
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest
 
 diagram: $(STAMP)
 	$(BIN)/cell machine --diagram --output docs/state-machine.mmd
