@@ -619,7 +619,7 @@ def _best_and_worst_overlay(path: Path, ds: TouchDataset, errs: list[PoseError],
     for ax, (label, i) in zip(axes, picks, strict=True):
         peg, hole = ds.frames(i)
         e = est.estimate(peg, hole, bg)
-        moved = e.T_sp_sh.apply(e.peg_points_mm)
+        moved = e.placed_peg_points_mm()
         ax.scatter(*e.hole_points_mm.T, s=1, c="tab:blue", label="hole")
         ax.scatter(*moved.T, s=1, c="tab:red", label="peg (estimate)")
         ax.set_aspect("equal")

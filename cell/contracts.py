@@ -110,6 +110,13 @@ class Estimate:
             "elapsed_s": self.elapsed_s,
         }
 
+    def placed_peg_points_mm(self) -> np.ndarray:
+        """The peg's cross-section where the estimate puts it, in the hole-touch sensor frame
+        (N, 2), mm; empty without peg points."""
+        if len(self.peg_points_mm) == 0:
+            return self.peg_points_mm
+        return self.T_sp_sh.apply(self.peg_points_mm)
+
     def hole_centre_mm(self) -> np.ndarray | None:
         """Where the estimate puts the centre of the peg's cross-section in the hole-touch
         sensor frame (2,), mm: the centre of the whole opening, also of a cut one. None

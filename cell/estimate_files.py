@@ -148,8 +148,7 @@ def write_report(found: FileEstimate, folder: Path) -> list[Path]:
     image = np.ascontiguousarray(found.hole.image[:, :, ::-1])  # BGR for OpenCV
     h, w = image.shape[:2]
     est = found.estimate
-    clouds = ((est.hole_points_mm, (255, 80, 0)), (est.T_sp_sh.apply(est.peg_points_mm)
-              if len(est.peg_points_mm) else est.peg_points_mm, (0, 0, 255)))  # fmt: skip
+    clouds = ((est.hole_points_mm, (255, 80, 0)), (est.placed_peg_points_mm(), (0, 0, 255)))
     for points, colour in clouds:
         for x, y in np.asarray(points, float).reshape(-1, 2):
             col = int(round(x / found.mm_per_pixel + (w - 1) / 2))

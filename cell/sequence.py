@@ -159,7 +159,7 @@ def retouch_pose(est: Estimate, process, half_view: tuple[float, float]) -> SE2 
         return None
     turn = 0.0
     if len(est.peg_points_mm):
-        footprint = est.T_sp_sh.apply(est.peg_points_mm) - centre
+        footprint = est.placed_peg_points_mm() - centre
         turn = turn_to_fit_view(footprint, half_view)
     return SE2(float(centre[0]), float(centre[1]), turn)
 

@@ -110,7 +110,7 @@ def _estimate_figures(frames, log, out: Path) -> tuple[list[Path], str]:
         paths.append(_save(fig, out / "height_maps.png"))
     if len(est.peg_points_mm) and len(est.hole_points_mm):
         fig, ax = plt.subplots(figsize=(6, 4.5))
-        moved = est.T_sp_sh.apply(est.peg_points_mm)
+        moved = est.placed_peg_points_mm()
         ax.scatter(
             est.hole_points_mm[:, 0], est.hole_points_mm[:, 1], s=3, c="tab:blue", label="hole"
         )

@@ -207,11 +207,7 @@ class McapRunLogger(RunLogger):
             stamp_s,
             {**estimate.as_dict(), "oracle": oracle},
         )
-        moved = (
-            estimate.T_sp_sh.apply(estimate.peg_points_mm)
-            if len(estimate.peg_points_mm)
-            else estimate.peg_points_mm
-        )
+        moved = estimate.placed_peg_points_mm()
         self._cloud(topics.PEG_POINTS, stamp_s, moved, "sensor_hole")
         self._cloud(topics.HOLE_POINTS, stamp_s, estimate.hole_points_mm, "sensor_hole")
 
