@@ -94,3 +94,10 @@ def test_frames_from_cached_compiled_kernels_are_identical_to_freshly_compiled_o
     warm = frame("warm", str(cache))  # loads the compiled kernels
     for key in ("image", "gel"):
         assert np.array_equal(cold[key], warm[key]), key
+
+
+def test_one_renderer_per_size_however_the_size_is_passed():
+    from plugins.sensor.taxim_sensor import taxim_renderer
+
+    assert taxim_renderer() is taxim_renderer(HEIGHT_PX, WIDTH_PX, MM_PER_PIXEL)
+    assert taxim_renderer() is taxim_renderer(height=HEIGHT_PX, width=float(WIDTH_PX))

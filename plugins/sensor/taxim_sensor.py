@@ -62,11 +62,19 @@ def enable_compilation_cache() -> Path | None:
     return folder
 
 
-@functools.lru_cache(maxsize=4)
 def taxim_renderer(
     height: int = HEIGHT_PX, width: int = WIDTH_PX, mm_per_pixel: float = MM_PER_PIXEL
 ):
-    """One Taxim instance per process and size (its JIT compile takes a few seconds)."""
+    """One Taxim instance per process and size (its JIT compile takes a few seconds).
+
+    The cache is keyed on the values, however they were passed: ``taxim_renderer()`` and
+    ``taxim_renderer(240, 320, px_mm)`` are the same renderer (an ``lru_cache`` on this
+    function itself keys them apart and built, compiled and held a second instance)."""
+    return _taxim_renderer(int(height), int(width), float(mm_per_pixel))
+
+
+@functools.lru_cache(maxsize=4)
+def _taxim_renderer(height: int, width: int, mm_per_pixel: float):
     from taxim import CALIB_GELSIGHT_MINI, Taxim
 
     enable_compilation_cache()
