@@ -32,6 +32,7 @@ from shapely.geometry.base import BaseGeometry
 
 from cell import geometry
 from cell.errors import RecipeError
+from cell.reversal import needs_reversal
 from cell.symmetry import Symmetry, feature_layers, symmetry_of, tolerance_for_clearance
 
 #: GelSight Mini sensing area (tactile_mnist constants; gsrobotics): width × height in mm.
@@ -397,11 +398,19 @@ class ConnectorRecipe(StrictModel):
     hole: Hole
     process: Process = Process()
     _symmetry: Symmetry = PrivateAttr(default=Symmetry(1))
+    _reversal: bool = PrivateAttr(default=False)
 
     @property
     def symmetry(self) -> Symmetry:
         """The rotational symmetry of the part, from its geometry."""
         return self._symmetry
+
+    @property
+    def reversal_touch(self) -> bool:
+        """Whether the cell confirms a trusted estimate with a second hole touch turned 180°
+        and inserts on their mean: a part whose rotation rests on one small feature, from its
+        geometry (:func:`cell.reversal.needs_reversal`)."""
+        return self._reversal
 
     def symmetry_layers(self) -> list[BaseGeometry]:
         """The cross-sections the symmetry is judged on: peg outline, hole opening and one
@@ -453,6 +462,7 @@ class ConnectorRecipe(StrictModel):
                     f"{sym.as_recipe_value()!r} or leave it out"
                 )
         self._symmetry = sym
+        self._reversal = needs_reversal([peg, opening], sym)
         process = derived_process(self.process, self.hole, sym)
         if process.force_limit_n <= process.insertion_force_n:
             raise ValueError(

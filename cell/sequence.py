@@ -8,7 +8,9 @@
 grasps it; ``touch`` presses the hole face at the vision-given nominal pose, shifted by
 ``retouch_offset_mm`` on every re-touch, or centred on the estimated hole when the opening
 ran out of the view (see :func:`retouch_reason`), turned so that a long opening lies along
-the view's long side (:func:`retouch_pose`). ``safe`` stops, retracts to the safe height and
+the view's long side (:func:`retouch_pose`). A part whose rotation rests on one small feature
+confirms its first trusted estimate with a touch turned 180° and inserts on the mean of the
+two (:mod:`cell.reversal`). ``safe`` stops, retracts to the safe height and
 releases. Every transition is logged before the next state's work begins.
 """
 
@@ -18,7 +20,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +48,7 @@ from cell.failures import Failure, FailureKind
 from cell.geometry import SE2, ee_target
 from cell.logs import topics
 from cell.recipe import CellConfig, ConnectorRecipe
+from cell.reversal import disagreement, fuse_placements, reversal_pose
 
 #: ``TOUCH2INSERT_TRACE_STATES=1`` prints every state entered to stderr, once it is logged.
 TRACE_STATES = os.environ.get("TOUCH2INSERT_TRACE_STATES") == "1"
@@ -219,6 +222,11 @@ class CycleRecord:
     failure: Failure | None = None
     #: the peg in the peg-touch sensor frame as measured (mm, deg), once estimated
     T_sp_p: SE2 | None = None
+    #: a reversal touch under way (:mod:`cell.reversal`): the first touch's sensor pose in
+    #: the world, its trusted estimate, and where the turned touch presses (world)
+    reversal_of: tuple[SE2, Estimate, SE2] | None = None
+    #: the reversal was tried this cycle (once: fused, or its touch was doubtful)
+    reversal_tried: bool = False
 
 
 class Cycle:
@@ -323,7 +331,9 @@ class Cycle:
 
     def _touch(self) -> None:
         f, proc = self.frames, self.recipe.process
-        if self.record.retouches:
+        if self.record.reversal_of is not None:
+            sensor_pose = self.record.reversal_of[2]
+        elif self.record.retouches:
             sensor_pose = self._retouch_pose()
         else:
             sensor_pose = f.T_w_hole_nominal.to_se2()
@@ -350,7 +360,9 @@ class Cycle:
         self._log_frames_and_truth()
         why, may_insert = retouch_reason(est, self.recipe.process)
         if not why:
-            return "confident"
+            return self._confirmed(est)
+        if r.reversal_of is not None:  # the turned touch was doubtful: go on without it
+            r.reversal_of, r.reversal_tried = None, True
         if r.retouches < self.recipe.process.retouch_retries:
             r.retouches += 1
             self.p.logger.event(self.now(), "warning", f"estimate: {why}; re-touch {r.retouches}")
@@ -361,6 +373,50 @@ class Cycle:
             )
             return "confident"
         raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
+
+    def _confirmed(self, est: Estimate) -> str:
+        """A trusted estimate: inserted on, unless the part needs a reversal touch
+        (:mod:`cell.reversal`): then the first is confirmed by a touch turned 180° centred on
+        it, and the mean of the two is inserted on (refused if they disagree)."""
+        r = self.record
+        if not self.recipe.reversal_touch or r.reversal_tried:
+            return "confident"
+        if r.reversal_of is None:
+            centre = retouch_centre_mm(est, self.recipe.process)
+            if centre is None:
+                return "confident"
+            r.reversal_of = (self._T_w_sh, est, self._T_w_sh @ reversal_pose(centre))
+            self.p.logger.event(
+                self.now(),
+                "info",
+                "estimate: confident; reversal touch (sensor turned 180°): the part's rotation "
+                "rests on one small feature",
+            )
+            return "retouch"
+        T_w_sh1, first, _ = r.reversal_of
+        r.reversal_of, r.reversal_tried = None, True
+        fused, apart_mm, apart_deg = fuse_placements(
+            T_w_sh1 @ first.T_sp_sh,
+            self._T_w_sh @ est.T_sp_sh,
+            est.peg_points_mm.mean(axis=0) if len(est.peg_points_mm) else np.zeros(2),
+            self.recipe.symmetry,
+        )
+        why = disagreement(apart_mm, apart_deg)
+        if why:
+            raise EstimationError(f"estimate: {why}")
+        r.estimate = replace(
+            est, T_sp_sh=self._T_w_sh.inverse() @ fused, method=f"{est.method}+reversal"
+        )
+        self.p.logger.estimate(
+            self.now(), r.estimate, oracle=getattr(self.p.estimator, "is_oracle", False)
+        )
+        self.p.logger.event(
+            self.now(),
+            "info",
+            f"estimate: reversal touch agrees within {apart_mm:.2f} mm and {apart_deg:.2f}°; "
+            "inserting on the mean of the two",
+        )
+        return "confident"
 
     def _measured_frames(self) -> tuple[SE2, SE2]:
         """``T_sp_p`` (peg in the peg-touch sensor frame) and ``T_p_ee`` (from the jig)."""

@@ -1,0 +1,139 @@
+"""The reversal touch: which parts need it, how two touches are fused, and the cell doing it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely import affinity
+from shapely.geometry import Point, Polygon, box
+
+from cell.geometry import SE2
+from cell.logs.read import read_log
+from cell.reversal import (
+    LEVER_RATIO,
+    disagreement,
+    fuse_placements,
+    needs_reversal,
+    reversal_pose,
+    rotational_lever_mm,
+)
+from cell.runner import Runner
+from cell.symmetry import Symmetry
+from tests.conftest import CONNECTORS, SIM_CELL
+
+
+def _regular(n: int, radius: float = 3.0) -> Polygon:
+    a = np.radians(np.arange(n) * 360.0 / n)
+    return Polygon(np.column_stack([radius * np.cos(a), radius * np.sin(a)]))
+
+
+@pytest.mark.parametrize("n", [3, 4, 6, 8])
+def test_a_regular_polygons_lever_is_half_the_sine_of_its_half_angle_times_its_radius(n):
+    lever, radius = rotational_lever_mm(_regular(n))
+    assert radius == pytest.approx(3.0)
+    assert lever / radius == pytest.approx(math.sin(math.pi / n) / 2.0, rel=1e-9)
+
+
+def test_the_lever_does_not_depend_on_where_the_part_is_drawn():
+    shape = box(-2.0, -1.0, 2.0, 1.0)
+    moved = affinity.rotate(affinity.translate(shape, 3.0, -5.0), 33.0)
+    assert rotational_lever_mm(moved)[0] == pytest.approx(rotational_lever_mm(shape)[0])
+
+
+def test_a_circle_with_one_small_key_needs_the_reversal_and_polygons_do_not():
+    keyed = Point(0, 0).buffer(4.0, quad_segs=64).difference(box(-0.7, -4.5, 0.7, -3.2))
+    assert needs_reversal([keyed], Symmetry(1))
+    assert not needs_reversal([Point(0, 0).buffer(4.0)], Symmetry(0))  # round: no rotation
+    for n in (4, 6, 8):  # the most circle-like polygon a connector is drawn as
+        assert rotational_lever_mm(_regular(n))[0] > LEVER_RATIO * 3.0
+        assert not needs_reversal([_regular(n)], Symmetry(n))
+
+
+def test_of_the_shipped_connectors_only_the_keyed_round_m12_needs_the_reversal(recipes):
+    needing = sorted(name for name, r in recipes.items() if r.reversal_touch)
+    assert needing == ["m12_a"]
+
+
+def test_the_reversal_touch_is_centred_on_the_hole_and_turned_half_a_turn():
+    pose = reversal_pose(np.array([1.5, -0.5]))
+    assert (pose.x_mm, pose.y_mm) == (1.5, -0.5)
+    assert abs(pose.theta_deg) == pytest.approx(180.0)
+
+
+def test_fusing_two_placements_averages_turn_and_centre_whatever_the_frame_origin():
+    centre = np.array([4.0, -2.0])  # the peg's centre in the peg-touch frame
+    truth = SE2(10.0, 5.0, 30.0)
+
+    def about_centre(turn_deg: float, shift: tuple[float, float]) -> SE2:
+        # the truth turned by turn_deg about the peg's centre, then shifted
+        c = truth.apply(centre[None])[0]
+        turned = SE2(0.0, 0.0, truth.theta_deg + turn_deg)
+        t = c + np.asarray(shift) - turned.apply(centre[None])[0]
+        return SE2(float(t[0]), float(t[1]), turned.theta_deg)
+
+    first, second = about_centre(2.0, (0.05, 0.0)), about_centre(-2.0, (-0.05, 0.02))
+    fused, apart_mm, apart_deg = fuse_placements(first, second, centre, Symmetry(1))
+    assert fused.theta_deg == pytest.approx(30.0)
+    np.testing.assert_allclose(
+        fused.apply(centre[None])[0], truth.apply(centre[None])[0] + [0.0, 0.01], atol=1e-9
+    )
+    assert apart_deg == pytest.approx(4.0) and apart_mm == pytest.approx(math.hypot(0.1, 0.02))
+
+
+def test_fusing_takes_the_second_touch_to_the_nearest_symmetric_turn_of_the_first():
+    first, second = SE2(0.0, 0.0, 10.0), SE2(0.0, 0.0, 10.0 + 180.0 + 1.0)
+    fused, _, apart_deg = fuse_placements(first, second, np.zeros(2), Symmetry(2))
+    assert fused.theta_deg == pytest.approx(10.5) and apart_deg == pytest.approx(1.0)
+    fused, _, apart_deg = fuse_placements(first, second, np.zeros(2), Symmetry(1))
+    assert apart_deg == pytest.approx(179.0)
+
+
+def test_touches_that_disagree_beyond_the_bar_for_a_wrong_estimate_are_refused():
+    assert disagreement(0.1, 3.0) == ""
+    assert "6.0°" in disagreement(0.1, 6.0) and "one of them is wrong" in disagreement(0.1, 6.0)
+    assert "0.70 mm" in disagreement(0.7, 1.0)
+
+
+def test_an_m12_cycle_confirms_its_estimate_with_a_turned_touch_and_inserts_on_the_mean(
+    tmp_path,
+):
+    runner = Runner(CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=tmp_path)
+    result = runner.run_cycle(1)  # development seed: a first touch trusted at once
+    assert result.outcome == "success" and result.retouches == 0
+    log = read_log(result.log)
+    frames = [m.json()["T_w_sh"] for m in log.topic("/cell/frames")]
+    assert len(frames) == 2
+    turn = (frames[1]["theta_deg"] - frames[0]["theta_deg"]) % 360.0
+    assert turn == pytest.approx(180.0, abs=1e-6)
+    estimates = [m.json() for m in log.topic("/cell/estimate")]
+    assert [e["method"].endswith("+reversal") for e in estimates] == [False, False, True]
+    # the fused turn in the world lies between the two touches' turns
+    world = [
+        (SE2(**f) @ SE2(**e["T_sp_sh"])).theta_deg
+        for f, e in zip([frames[0], frames[1], frames[1]], estimates, strict=True)
+    ]
+    gap = (world[1] - world[0] + 180.0) % 360.0 - 180.0
+    assert (world[2] - world[0] + 180.0) % 360.0 - 180.0 == pytest.approx(gap / 2.0, abs=1e-6)
+
+
+def test_an_m12_cycle_whose_two_touches_disagree_aborts_before_inserting(tmp_path, monkeypatch):
+    runner = Runner(CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=tmp_path)
+    estimate, calls = runner.estimator.estimate, []
+
+    def skewed(peg, hole, background):
+        est = estimate(peg, hole, background)
+        calls.append(est)
+        if len(calls) == 2:  # the turned touch comes out 8° off the first
+            t = est.T_sp_sh
+            est.T_sp_sh = SE2(t.x_mm, t.y_mm, t.theta_deg + 8.0)
+        return est
+
+    monkeypatch.setattr(runner.estimator, "estimate", skewed)
+    result = runner.run_cycle(1)
+    assert result.outcome == "failed" and result.failed_state == "estimate"
+    assert "reversal touch disagrees" in result.cause and "one of them is wrong" in result.cause
+    assert "stiffness_insert" not in [
+        m.json()["dest"] for m in read_log(result.log).topic("/cell/state")
+    ]
