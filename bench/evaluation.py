@@ -296,7 +296,7 @@ def estimation_errors(
     indices: Sequence[int] | None = None,
 ) -> list[PoseError]:
     """The errors of ``method`` on the dataset's poses (or on ``indices`` of them)."""
-    from cell.sequence import retouch_reason
+    from cell.touch_policy import retouch_reason
 
     bg = ds.background()
     out = []
@@ -330,56 +330,70 @@ def timed_estimate(estimate: Callable[..., Any], *frames: Any) -> tuple[Any, flo
     return result, time.perf_counter() - t0, ""
 
 
+@dataclass
+class _Touching:
+    """One pose's touches so far in :func:`retouched_errors`: the hole in the current touch's
+    sensor frame, that frame in the first touch's, the policy's state and the seconds spent."""
+
+    truth: SE2
+    sensor: SE2 = field(default_factory=SE2)
+    state: Any = None  # cell.touch_policy.TouchState
+    seconds: float = 0.0
+
+
 def retouched_errors(
     ds: TouchDataset, estimator, progress: Callable[[], None] | None = None
 ) -> tuple[list[PoseError], int]:
-    """touch2insert as the cell runs it (:func:`cell.sequence.retouch_reason`): an estimate
-    that is doubtful (low confidence, ambiguous) or whose opening ran out of the view is
-    touched again, centred and turned as :func:`cell.sequence.retouch_pose` says, up to the
-    recipe's ``retouch_retries``; the last estimate counts. One still doubtful then is a
-    failure (the cell aborts); one still cut is inserted on.
+    """touch2insert as the cell runs it: after every estimate the cell's own policy
+    (:func:`cell.touch_policy.next_step`) says insert, touch again (a doubtful or cut estimate,
+    centred and turned as the cell would, up to the recipe's ``retouch_retries``; the reversal
+    touch of a keyed round part, whose two estimates are fused) or refuse. The estimate
+    inserted on counts; a refused one is a failure.
 
-    Each round's touches are rendered by Taxim at the hole's pose in the moved sensor frame
+    Each further touch is rendered by Taxim at the hole's pose in the moved sensor frame
     (cached like the grid; sensor noise seed + round); the peg touch stays the same. Returns
     the per-pose errors (seconds: all of that pose's estimates) and how many poses were
-    re-touched.
+    re-touched (the reversal touch is not a re-touch).
     """
-    from cell.sequence import half_view_mm, retouch_pose, retouch_reason
+    from cell.touch_policy import TouchState, half_view_mm, next_step, search_pose
 
     process, symmetry = ds.recipe.process, ds.recipe.symmetry
     bg = ds.background()
-    out: list[PoseError | None] = [None] * len(ds.poses)
-    spent = [0.0] * len(ds.poses)
-    pending = dict(enumerate(ds.poses))  # pose index → the hole's pose in this touch's frame
+    out: dict[int, PoseError] = {}
+    states: dict[int, TouchState] = {}
+    pending = {i: _Touching(truth, state=TouchState()) for i, truth in enumerate(ds.poses)}
     holes: TouchDataset = ds
-    retouched: set[int] = set()
-    for touch in range(process.retouch_retries + 1):
-        moved: dict[int, SE2] = {}
-        for j, (i, truth) in enumerate(pending.items()):
+    for touch in range(process.retouch_retries + 2):  # the re-touches and one reversal
+        moved: dict[int, _Touching] = {}
+        for j, (i, t) in enumerate(pending.items()):
             peg, _ = ds.frames(i)
             _, hole = holes.frames(i if touch == 0 else j)
             est, seconds, failed = timed_estimate(estimator.estimate, peg, hole, bg)
-            spent[i] += seconds
+            t.seconds += seconds
             if failed:
-                out[i] = PoseError(math.nan, math.nan, spent[i], failed)
+                out[i] = PoseError(math.nan, math.nan, t.seconds, failed)
                 continue
-            et, er = pose_error(est.T_sp_sh, truth, symmetry)
-            why, may_insert = retouch_reason(est, process)
-            out[i] = PoseError(et, er, spent[i], "", est.T_sp_sh, may_insert)
-            pose = retouch_pose(est, process, half_view_mm(hole)) if why else None
-            if why and touch < process.retouch_retries and pose is not None:
-                moved[i] = pose.inverse() @ truth
-            elif why and not may_insert:
-                out[i] = PoseError(math.nan, math.nan, spent[i], f"{why} after {touch} re-touches")
+            step = next_step(est, t.sensor, ds.recipe, half_view_mm(hole), t.state)
+            states[i] = step.state
+            if step.action == "insert":
+                et, er = pose_error(step.estimate.T_sp_sh, t.truth, symmetry)
+                out[i] = PoseError(et, er, t.seconds, "", step.estimate.T_sp_sh, True)
+            elif step.action == "refuse":
+                out[i] = PoseError(math.nan, math.nan, t.seconds, step.note)
+            else:
+                at = step.touch_at
+                if at is None:  # nothing seen: the search pattern about the first touch
+                    at = t.sensor.inverse() @ search_pose(step.state.retouches, process)
+                moved[i] = _Touching(at.inverse() @ t.truth, t.sensor @ at, step.state, t.seconds)
             if progress and touch == 0:
                 progress()
         if not moved:
             break
-        retouched.update(moved)
-        holes = touch_dataset(ds.recipe, list(moved.values()), ds.seed + touch + 1)
+        holes = touch_dataset(ds.recipe, [t.truth for t in moved.values()], ds.seed + touch + 1)
         holes.noise_params = ds.noise_params
         pending = moved
-    return [e for e in out if e is not None], len(retouched)
+    retouched = sum(1 for s in states.values() if s.retouches > 0)
+    return [out[i] for i in sorted(out)], retouched
 
 
 def error_stats(errors: list[PoseError], round_part: bool) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from cell.calibration import read_identity
 from cell.contracts import Estimate, PluginContext, TactileFrame
 from cell.errors import CellError, TactileImageError
 from cell.recipe import CellConfig, ConnectorRecipe
-from cell.sequence import retouch_reason
+from cell.touch_policy import retouch_reason
 
 
 @dataclass(frozen=True)

@@ -7,23 +7,21 @@
 ``grasp_from_jig`` also touches the peg tip while it sits in the jig (the peg frame), then
 grasps it; ``touch`` presses the hole face at the vision-given nominal pose, shifted by
 ``retouch_offset_mm`` on every re-touch, or centred on the estimated hole when the opening
-ran out of the view (see :func:`retouch_reason`), turned so that a long opening lies along
-the view's long side (:func:`retouch_pose`). A part whose rotation rests on one small feature
-confirms its first trusted estimate with a touch turned 180° and inserts on the mean of the
-two (:mod:`cell.reversal`). ``safe`` stops, retracts to the safe height and
+ran out of the view, turned so that a long opening lies along the view's long side; a part
+whose rotation rests on one small feature confirms its first trusted estimate with a touch
+turned 180° and inserts on the mean of the two (:mod:`cell.touch_policy` decides which).
+``safe`` stops, retracts to the safe height and
 releases. Every transition is logged before the next state's work begins.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 from transitions import Machine
 
 from cell.contracts import (
@@ -48,7 +46,7 @@ from cell.failures import Failure, FailureKind
 from cell.geometry import SE2, ee_target
 from cell.logs import topics
 from cell.recipe import CellConfig, ConnectorRecipe
-from cell.reversal import disagreement, fuse_placements, reversal_pose
+from cell.touch_policy import TouchState, half_view_mm, next_step, search_pose
 
 #: ``TOUCH2INSERT_TRACE_STATES=1`` prints every state entered to stderr, once it is logged.
 TRACE_STATES = os.environ.get("TOUCH2INSERT_TRACE_STATES") == "1"
@@ -67,104 +65,6 @@ TRANSITIONS = [
     {"trigger": "fault", "source": ["idle", *WORK_STATES], "dest": "safe"},
     {"trigger": "secured", "source": "safe", "dest": "aborted"},
 ]
-
-
-def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
-    """Why the cell should touch the hole again before inserting on ``est`` ("" if it need
-    not), and whether it may insert on ``est`` once its re-touches are spent.
-
-    A confidence below the recipe's ``min_confidence`` or an ambiguous estimate must not be
-    inserted on. A confident estimate whose opening was cut by the edge of the view is
-    re-touched centred on the estimated hole (the cut is where the estimate is weakest), and
-    inserted on if the opening is still cut when the retries are spent.
-    """
-    if est.confidence < process.min_confidence:
-        why = f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
-        return why, False
-    if est.ambiguous:
-        turn = est.rival_turn_deg
-        rival = ""
-        if turn is not None and abs(turn) >= 5.0:
-            rival = (
-                f"; turned {abs(turn):.0f}°, which the part's symmetry does not allow, "
-                "it fits as well"
-            )
-        elif turn is not None:
-            rival = "; another placement of the part fits as well"
-        return f"ambiguous (margin {est.margin:.2f}{rival})", False
-    if est.opening_cut_by_view:
-        return "hole opening cut by the edge of the view", True
-    return "", True
-
-
-def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
-    """Where the next touch centres the sensor, in the last hole-touch sensor frame (2,), mm:
-    on the estimated hole when ``est`` may be inserted on (its opening ran out of the view,
-    and the estimate places the whole opening), else on the centroid of what that touch saw
-    of the hole (a hole cut by the view comes fully into it); an ambiguous estimate that
-    names where the deciding difference lies (``retouch_at_mm``) is touched there. None if
-    it saw nothing."""
-    if est.ambiguous and est.retouch_at_mm is not None:
-        return np.asarray(est.retouch_at_mm, float)
-    _, trusted = retouch_reason(est, process)
-    centre = est.hole_centre_mm() if trusted else None
-    if centre is None and len(est.hole_points_mm):
-        centre = est.hole_points_mm.mean(axis=0)
-    return centre
-
-
-#: mm the opening's estimated footprint should keep from the edge of the next touch's view:
-#: the landing of an estimate cut by the view can be off by about a millimetre along the cut
-#: (development poses), and the whole opening must come into the next view
-FIT_MARGIN_MM = 1.0
-
-
-def half_view_mm(frame: TactileFrame) -> tuple[float, float]:
-    """Half the extent of ``frame``'s view along the sensor's x and y (pixel centres), mm."""
-    h, w = frame.image.shape[:2]
-    return (w - 1) / 2 * frame.mm_per_pixel, (h - 1) / 2 * frame.mm_per_pixel
-
-
-def view_clearance_mm(
-    points_mm: np.ndarray, turn_deg: float, half_view: tuple[float, float]
-) -> float:
-    """How far (mm) points (N, 2) of the sensor frame, seen from a sensor turned by ``turn_deg``
-    about the frame's origin, stay inside a view of half extents ``half_view``; negative
-    when they reach outside it."""
-    q = SE2(0.0, 0.0, turn_deg).inverse().apply(points_mm)
-    return float(min(half_view[0] - np.abs(q[:, 0]).max(), half_view[1] - np.abs(q[:, 1]).max()))
-
-
-def turn_to_fit_view(points_mm: np.ndarray, half_view: tuple[float, float]) -> float:
-    """The turn (degrees, about the sensor's axis) of a touch centred on the origin that best
-    fits ``points_mm`` (N, 2; a footprint in that touch's unturned frame) into a view of half
-    extents ``half_view``: 0 when the footprint keeps ``FIT_MARGIN_MM`` unturned, else the
-    turn among 0 and the footprint's principal axis laid along either side of the view that
-    leaves it the most room (a long opening laid along the view's long side)."""
-    if len(points_mm) < 2 or view_clearance_mm(points_mm, 0.0, half_view) >= FIT_MARGIN_MM:
-        return 0.0
-    rel = points_mm - points_mm.mean(axis=0)
-    _, vectors = np.linalg.eigh(rel.T @ rel)
-    axis = math.degrees(math.atan2(vectors[1, 1], vectors[0, 1]))  # the principal axis
-    long_x = half_view[0] >= half_view[1]
-    lay = axis if long_x else axis - 90.0  # the principal axis along the view's long side
-    candidates = [0.0] + [((lay + k * 90.0 + 90.0) % 180.0) - 90.0 for k in (0, 1)]
-    return max(candidates, key=lambda turn: view_clearance_mm(points_mm, turn, half_view))
-
-
-def retouch_pose(est: Estimate, process, half_view: tuple[float, float]) -> SE2 | None:
-    """Where and how turned the next touch presses, in the last hole-touch sensor frame:
-    centred as :func:`retouch_centre_mm` says and turned as :func:`turn_to_fit_view` says
-    for the opening's estimated footprint (the peg's cross-section where ``est`` puts it),
-    so a long opening the view cut is seen whole. None if the last touch saw nothing."""
-    centre = retouch_centre_mm(est, process)
-    if centre is None:
-        return None
-    turn = 0.0
-    if len(est.peg_points_mm):
-        footprint = est.placed_peg_points_mm() - centre
-        turn = turn_to_fit_view(footprint, half_view)
-    return SE2(float(centre[0]), float(centre[1]), turn)
 
 
 def mermaid_diagram() -> str:
@@ -222,11 +122,11 @@ class CycleRecord:
     failure: Failure | None = None
     #: the peg in the peg-touch sensor frame as measured (mm, deg), once estimated
     T_sp_p: SE2 | None = None
-    #: a reversal touch under way (:mod:`cell.reversal`): the first touch's sensor pose in
-    #: the world, its trusted estimate, and where the turned touch presses (world)
-    reversal_of: tuple[SE2, Estimate, SE2] | None = None
-    #: the reversal was tried this cycle (once: fused, or its touch was doubtful)
-    reversal_tried: bool = False
+    #: where the cycle stands in its touches of the hole (:mod:`cell.touch_policy`)
+    touches: TouchState = TouchState()
+    #: where the next touch presses (world), once an estimate asked for one; None: nothing of
+    #: the hole was seen, the search pattern about the nominal hole
+    next_touch: SE2 | None = None
 
 
 class Cycle:
@@ -314,27 +214,13 @@ class Cycle:
         self.p.robot.move_to(over, self.recipe.process.approach_height_mm)
         self._log_pose()
 
-    def _retouch_pose(self) -> SE2:
-        """Where the sensor presses on a re-touch: centred and turned as :func:`retouch_pose`
-        says, else (nothing of the hole seen) offset by ``retouch_offset_mm`` in a square pattern
-        around the nominal pose."""
-        proc, n = self.recipe.process, self.record.retouches
-        est = self.record.estimate
-        pose = None if est is None else retouch_pose(est, proc, half_view_mm(self.record.hole))
-        if pose is not None:
-            return self._T_w_sh @ pose
-        ang = math.radians(90.0 * (n - 1))
-        step = proc.retouch_offset_mm
-        return self.frames.T_w_hole_nominal.to_se2() @ SE2(
-            step * math.cos(ang), step * math.sin(ang)
-        )
-
     def _touch(self) -> None:
         f, proc = self.frames, self.recipe.process
-        if self.record.reversal_of is not None:
-            sensor_pose = self.record.reversal_of[2]
-        elif self.record.retouches:
-            sensor_pose = self._retouch_pose()
+        r = self.record
+        if r.next_touch is not None:
+            sensor_pose = r.next_touch
+        elif r.retouches:  # nothing of the hole seen: the search pattern
+            sensor_pose = f.T_w_hole_nominal.to_se2() @ search_pose(r.retouches, proc)
         else:
             sensor_pose = f.T_w_hole_nominal.to_se2()
         over = sensor_pose @ f.T_ee_sensor.to_se2().inverse()
@@ -358,64 +244,20 @@ class Cycle:
             self.now(), est, oracle=getattr(self.p.estimator, "is_oracle", False)
         )
         self._log_frames_and_truth()
-        why, may_insert = retouch_reason(est, self.recipe.process)
-        if not why:
-            return self._confirmed(est)
-        if r.reversal_of is not None:  # the turned touch was doubtful: go on without it
-            r.reversal_of, r.reversal_tried = None, True
-        if r.retouches < self.recipe.process.retouch_retries:
-            r.retouches += 1
-            self.p.logger.event(self.now(), "warning", f"estimate: {why}; re-touch {r.retouches}")
+        step = next_step(est, self._T_w_sh, self.recipe, half_view_mm(r.hole), r.touches)
+        r.touches, r.retouches = step.state, step.state.retouches
+        if step.action == "refuse":
+            raise EstimationError(f"estimate: {step.note}")
+        if step.note:
+            self.p.logger.event(self.now(), step.level, f"estimate: {step.note}")
+        if step.action in ("retouch", "reverse"):
+            r.next_touch = None if step.touch_at is None else self._T_w_sh @ step.touch_at
             return "retouch"
-        if may_insert:
-            self.p.logger.event(
-                self.now(), "warning", f"estimate: {why} after {r.retouches} re-touches; inserting"
+        if step.estimate is not est:  # the reversal's mean of two touches
+            r.estimate = step.estimate
+            self.p.logger.estimate(
+                self.now(), r.estimate, oracle=getattr(self.p.estimator, "is_oracle", False)
             )
-            return "confident"
-        raise EstimationError(f"estimate: {why} after {r.retouches} re-touches")
-
-    def _confirmed(self, est: Estimate) -> str:
-        """A trusted estimate: inserted on, unless the part needs a reversal touch
-        (:mod:`cell.reversal`): then the first is confirmed by a touch turned 180° centred on
-        it, and the mean of the two is inserted on (refused if they disagree)."""
-        r = self.record
-        if not self.recipe.reversal_touch or r.reversal_tried:
-            return "confident"
-        if r.reversal_of is None:
-            centre = retouch_centre_mm(est, self.recipe.process)
-            if centre is None:
-                return "confident"
-            r.reversal_of = (self._T_w_sh, est, self._T_w_sh @ reversal_pose(centre))
-            self.p.logger.event(
-                self.now(),
-                "info",
-                "estimate: confident; reversal touch (sensor turned 180°): the part's rotation "
-                "rests on one small feature",
-            )
-            return "retouch"
-        T_w_sh1, first, _ = r.reversal_of
-        r.reversal_of, r.reversal_tried = None, True
-        fused, apart_mm, apart_deg = fuse_placements(
-            T_w_sh1 @ first.T_sp_sh,
-            self._T_w_sh @ est.T_sp_sh,
-            est.peg_points_mm.mean(axis=0) if len(est.peg_points_mm) else np.zeros(2),
-            self.recipe.symmetry,
-        )
-        why = disagreement(apart_mm, apart_deg)
-        if why:
-            raise EstimationError(f"estimate: {why}")
-        r.estimate = replace(
-            est, T_sp_sh=self._T_w_sh.inverse() @ fused, method=f"{est.method}+reversal"
-        )
-        self.p.logger.estimate(
-            self.now(), r.estimate, oracle=getattr(self.p.estimator, "is_oracle", False)
-        )
-        self.p.logger.event(
-            self.now(),
-            "info",
-            f"estimate: reversal touch agrees within {apart_mm:.2f} mm and {apart_deg:.2f}°; "
-            "inserting on the mean of the two",
-        )
         return "confident"
 
     def _measured_frames(self) -> tuple[SE2, SE2]:

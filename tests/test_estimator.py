@@ -452,7 +452,7 @@ def test_an_asymmetric_part_is_estimated_the_right_way_round_or_refused(recipes,
     """Never confidently wrong: each estimate the cell would insert on is within 0.5 mm and
     5° of the truth, never the half turn the drawing forbids; an undecidable one is refused
     (ambiguous, naming the rival's turn)."""
-    from cell.sequence import retouch_reason
+    from cell.touch_policy import retouch_reason
 
     recipe = recipes[name]
     estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))

@@ -9,10 +9,9 @@ from cell.contracts import Estimate
 from cell.geometry import SE2
 from cell.logs.read import read_log
 from cell.runner import Runner
-from cell.sequence import (
+from cell.sequence import STATES, mermaid_diagram
+from cell.touch_policy import (
     FIT_MARGIN_MM,
-    STATES,
-    mermaid_diagram,
     retouch_centre_mm,
     retouch_pose,
     retouch_reason,

@@ -22,7 +22,7 @@ from cell.geometry import SE2, ee_target, pose_error
 from cell.logs import topics
 from cell.logs.read import RunLog, read_log
 from cell.recipe import CellConfig, ConnectorRecipe, from_text, load_cell, load_recipe
-from cell.sequence import retouch_reason
+from cell.touch_policy import retouch_reason
 
 
 @dataclass

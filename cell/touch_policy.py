@@ -1,0 +1,228 @@
+"""What the cell does after each estimate: insert, touch again, or refuse.
+
+Pure functions of the estimate, the recipe and where the cycle stands in its touches
+(:class:`TouchState`), shared by the cell (:mod:`cell.sequence`), the benchmarks
+(:func:`bench.evaluation.retouched_errors`) and the log tools, so all three decide alike:
+
+- a doubtful estimate (low confidence, ambiguous) or one whose opening ran out of the view is
+  touched again (:func:`retouch_reason`), centred on the estimated hole or on what was seen of
+  it, turned so a long opening lies along the view's long side (:func:`retouch_pose`), up to
+  the recipe's ``retouch_retries``; nothing seen, the next touch follows a search pattern
+  about the nominal hole (:func:`search_pose`);
+- a trusted estimate of a part whose rotation rests on one small feature is confirmed by a
+  touch turned 180° and the two are fused (:mod:`cell.reversal`);
+- what is still doubtful when the retries are spent is refused; a cut one is inserted on.
+
+Frames: a touch's sensor frame ``sh`` and a frame ``c`` shared by all of a cycle's touches
+(the world in the cell, the first touch's frame in a benchmark); mm, degrees.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cell.contracts import Estimate, TactileFrame
+from cell.geometry import SE2
+from cell.recipe import ConnectorRecipe
+from cell.reversal import disagreement, fuse_placements, reversal_pose
+
+
+def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
+    """Why the cell should touch the hole again before inserting on ``est`` ("" if it need
+    not), and whether it may insert on ``est`` once its re-touches are spent.
+
+    A confidence below the recipe's ``min_confidence`` or an ambiguous estimate must not be
+    inserted on. A confident estimate whose opening was cut by the edge of the view is
+    re-touched centred on the estimated hole (the cut is where the estimate is weakest), and
+    inserted on if the opening is still cut when the retries are spent.
+    """
+    if est.confidence < process.min_confidence:
+        why = f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
+        return why, False
+    if est.ambiguous:
+        turn = est.rival_turn_deg
+        rival = ""
+        if turn is not None and abs(turn) >= 5.0:
+            rival = (
+                f"; turned {abs(turn):.0f}°, which the part's symmetry does not allow, "
+                "it fits as well"
+            )
+        elif turn is not None:
+            rival = "; another placement of the part fits as well"
+        return f"ambiguous (margin {est.margin:.2f}{rival})", False
+    if est.opening_cut_by_view:
+        return "hole opening cut by the edge of the view", True
+    return "", True
+
+
+def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
+    """Where the next touch centres the sensor, in the last hole-touch sensor frame (2,), mm:
+    on the estimated hole when ``est`` may be inserted on (its opening ran out of the view,
+    and the estimate places the whole opening), else on the centroid of what that touch saw
+    of the hole (a hole cut by the view comes fully into it); an ambiguous estimate that
+    names where the deciding difference lies (``retouch_at_mm``) is touched there. None if
+    it saw nothing."""
+    if est.ambiguous and est.retouch_at_mm is not None:
+        return np.asarray(est.retouch_at_mm, float)
+    _, trusted = retouch_reason(est, process)
+    centre = est.hole_centre_mm() if trusted else None
+    if centre is None and len(est.hole_points_mm):
+        centre = est.hole_points_mm.mean(axis=0)
+    return centre
+
+
+#: mm the opening's estimated footprint should keep from the edge of the next touch's view:
+#: the landing of an estimate cut by the view can be off by about a millimetre along the cut
+#: (development poses), and the whole opening must come into the next view
+FIT_MARGIN_MM = 1.0
+
+
+def half_view_mm(frame: TactileFrame) -> tuple[float, float]:
+    """Half the extent of ``frame``'s view along the sensor's x and y (pixel centres), mm."""
+    h, w = frame.image.shape[:2]
+    return (w - 1) / 2 * frame.mm_per_pixel, (h - 1) / 2 * frame.mm_per_pixel
+
+
+def view_clearance_mm(
+    points_mm: np.ndarray, turn_deg: float, half_view: tuple[float, float]
+) -> float:
+    """How far (mm) points (N, 2) of the sensor frame, seen from a sensor turned by ``turn_deg``
+    about the frame's origin, stay inside a view of half extents ``half_view``; negative
+    when they reach outside it."""
+    q = SE2(0.0, 0.0, turn_deg).inverse().apply(points_mm)
+    return float(min(half_view[0] - np.abs(q[:, 0]).max(), half_view[1] - np.abs(q[:, 1]).max()))
+
+
+def turn_to_fit_view(points_mm: np.ndarray, half_view: tuple[float, float]) -> float:
+    """The turn (degrees, about the sensor's axis) of a touch centred on the origin that best
+    fits ``points_mm`` (N, 2; a footprint in that touch's unturned frame) into a view of half
+    extents ``half_view``: 0 when the footprint keeps ``FIT_MARGIN_MM`` unturned, else the
+    turn among 0 and the footprint's principal axis laid along either side of the view that
+    leaves it the most room (a long opening laid along the view's long side)."""
+    if len(points_mm) < 2 or view_clearance_mm(points_mm, 0.0, half_view) >= FIT_MARGIN_MM:
+        return 0.0
+    rel = points_mm - points_mm.mean(axis=0)
+    _, vectors = np.linalg.eigh(rel.T @ rel)
+    axis = math.degrees(math.atan2(vectors[1, 1], vectors[0, 1]))  # the principal axis
+    long_x = half_view[0] >= half_view[1]
+    lay = axis if long_x else axis - 90.0  # the principal axis along the view's long side
+    candidates = [0.0] + [((lay + k * 90.0 + 90.0) % 180.0) - 90.0 for k in (0, 1)]
+    return max(candidates, key=lambda turn: view_clearance_mm(points_mm, turn, half_view))
+
+
+def retouch_pose(est: Estimate, process, half_view: tuple[float, float]) -> SE2 | None:
+    """Where and how turned the next touch presses, in the last hole-touch sensor frame:
+    centred as :func:`retouch_centre_mm` says and turned as :func:`turn_to_fit_view` says
+    for the opening's estimated footprint (the peg's cross-section where ``est`` puts it),
+    so a long opening the view cut is seen whole. None if the last touch saw nothing."""
+    centre = retouch_centre_mm(est, process)
+    if centre is None:
+        return None
+    turn = 0.0
+    if len(est.peg_points_mm):
+        footprint = est.placed_peg_points_mm() - centre
+        turn = turn_to_fit_view(footprint, half_view)
+    return SE2(float(centre[0]), float(centre[1]), turn)
+
+
+def search_pose(retouch: int, process) -> SE2:
+    """Where re-touch ``retouch`` (1, 2, ...) presses when nothing of the hole was seen, in
+    the nominal hole's frame: ``retouch_offset_mm`` from it in a square pattern."""
+    ang = math.radians(90.0 * (retouch - 1))
+    step = process.retouch_offset_mm
+    return SE2(step * math.cos(ang), step * math.sin(ang))
+
+
+@dataclass(frozen=True)
+class TouchState:
+    """Where a cycle stands in its touches of the hole."""
+
+    #: re-touches of a doubtful or cut estimate so far (the reversal touch is not one)
+    retouches: int = 0
+    #: a reversal under way: the first touch's sensor pose in the shared frame ``c`` and its
+    #: trusted estimate
+    reversal_of: tuple[SE2, Estimate] | None = None
+    #: the reversal was tried (once a cycle: fused, refused, or its touch was doubtful)
+    reversal_tried: bool = False
+
+
+@dataclass(frozen=True)
+class NextStep:
+    """What follows an estimate. ``action``: ``insert`` (on ``estimate``: the estimate
+    itself, or the reversal's fused one), ``retouch`` (a doubtful or cut estimate), ``reverse``
+    (the reversal touch) or ``refuse``. ``touch_at``: where the next touch presses, in the last
+    touch's sensor frame (None: nothing of the hole was seen; :func:`search_pose`). ``note``:
+    what the cell logs ("" for a plain insert), at ``level``."""
+
+    action: str
+    note: str
+    state: TouchState
+    estimate: Estimate | None = None
+    touch_at: SE2 | None = None
+    level: str = "warning"
+
+
+def next_step(
+    est: Estimate,
+    T_c_sh: SE2,
+    recipe: ConnectorRecipe,
+    half_view: tuple[float, float],
+    state: TouchState,
+) -> NextStep:
+    """The step after ``est``, made from the touch whose sensor frame lies at ``T_c_sh`` in
+    the cycle's shared frame, with the view of half extents ``half_view`` (mm)."""
+    process = recipe.process
+    why, may_insert = retouch_reason(est, process)
+    if not why:
+        return _confirmed(est, T_c_sh, recipe, state)
+    if state.reversal_of is not None:  # the turned touch was doubtful: go on without it
+        state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    if state.retouches < process.retouch_retries:
+        n = state.retouches + 1
+        return NextStep(
+            "retouch",
+            f"{why}; re-touch {n}",
+            dataclasses.replace(state, retouches=n),
+            touch_at=retouch_pose(est, process, half_view),
+        )
+    if may_insert:
+        note = f"{why} after {state.retouches} re-touches; inserting"
+        return NextStep("insert", note, state, est)
+    return NextStep("refuse", f"{why} after {state.retouches} re-touches", state)
+
+
+def _confirmed(est: Estimate, T_c_sh: SE2, recipe: ConnectorRecipe, state: TouchState) -> NextStep:
+    """A trusted estimate: inserted on, or confirmed first by the reversal touch."""
+    if not recipe.reversal_touch or state.reversal_tried:
+        return NextStep("insert", "", state, est)
+    if state.reversal_of is None:
+        centre = retouch_centre_mm(est, recipe.process)
+        if centre is None:
+            return NextStep("insert", "", state, est)
+        note = (
+            "confident; reversal touch (sensor turned 180°): the part's rotation rests on one "
+            "small feature"
+        )
+        later = dataclasses.replace(state, reversal_of=(T_c_sh, est))
+        return NextStep("reverse", note, later, touch_at=reversal_pose(centre), level="info")
+    T_c_first, first = state.reversal_of
+    state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    peg_centre = est.peg_points_mm.mean(axis=0) if len(est.peg_points_mm) else np.zeros(2)
+    fused, apart_mm, apart_deg = fuse_placements(
+        T_c_first @ first.T_sp_sh, T_c_sh @ est.T_sp_sh, peg_centre, recipe.symmetry
+    )
+    why = disagreement(apart_mm, apart_deg)
+    if why:
+        return NextStep("refuse", why, state)
+    mean = dataclasses.replace(
+        est, T_sp_sh=T_c_sh.inverse() @ fused, method=f"{est.method}+reversal"
+    )
+    note = (
+        f"reversal touch agrees within {apart_mm:.2f} mm and {apart_deg:.2f}°; inserting on "
+        "the mean of the two"
+    )
+    return NextStep("insert", note, state, mean, level="info")
