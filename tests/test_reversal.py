@@ -11,6 +11,7 @@ from shapely.geometry import Point, Polygon, box
 
 from cell.geometry import SE2
 from cell.logs.read import read_log
+from cell.logs.replay import replay_log
 from cell.reversal import (
     LEVER_RATIO,
     disagreement,
@@ -96,11 +97,18 @@ def test_touches_that_disagree_beyond_the_bar_for_a_wrong_estimate_are_refused()
     assert "0.70 mm" in disagreement(0.7, 1.0)
 
 
+@pytest.fixture(scope="module")
+def m12_cycle(tmp_path_factory):
+    runner = Runner(
+        CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=tmp_path_factory.mktemp("m12")
+    )
+    return runner.run_cycle(1)  # development seed: a first touch trusted at once
+
+
 def test_an_m12_cycle_confirms_its_estimate_with_a_turned_touch_and_inserts_on_the_mean(
-    tmp_path,
+    m12_cycle,
 ):
-    runner = Runner(CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=tmp_path)
-    result = runner.run_cycle(1)  # development seed: a first touch trusted at once
+    result = m12_cycle
     assert result.outcome == "success" and result.retouches == 0
     log = read_log(result.log)
     frames = [m.json()["T_w_sh"] for m in log.topic("/cell/frames")]
@@ -109,13 +117,20 @@ def test_an_m12_cycle_confirms_its_estimate_with_a_turned_touch_and_inserts_on_t
     assert turn == pytest.approx(180.0, abs=1e-6)
     estimates = [m.json() for m in log.topic("/cell/estimate")]
     assert [e["method"].endswith("+reversal") for e in estimates] == [False, False, True]
-    # the fused turn in the world lies between the two touches' turns
+    # the fused turn in the world lies half way between the two touches' turns
     world = [
         (SE2(**f) @ SE2(**e["T_sp_sh"])).theta_deg
         for f, e in zip([frames[0], frames[1], frames[1]], estimates, strict=True)
     ]
     gap = (world[1] - world[0] + 180.0) % 360.0 - 180.0
     assert (world[2] - world[0] + 180.0) % 360.0 - 180.0 == pytest.approx(gap / 2.0, abs=1e-6)
+
+
+def test_replaying_a_reversal_log_reproduces_the_fused_estimate(m12_cycle):
+    replayed = replay_log(m12_cycle.log)
+    assert replayed.identical, (replayed.logged, replayed.replayed)
+    assert replayed.replayed["method"].endswith("+reversal")
+    assert replayed.replayed_outcome == "success"
 
 
 def test_an_m12_cycle_whose_two_touches_disagree_aborts_before_inserting(tmp_path, monkeypatch):

@@ -16,13 +16,13 @@ import numpy as np
 from mcap_protobuf.decoder import DecoderFactory
 
 from cell import registry
-from cell.contracts import PluginContext, SimTruth, TactileFrame
+from cell.contracts import Estimate, PluginContext, SimTruth, TactileFrame
 from cell.errors import CellError, LogError
 from cell.geometry import SE2, ee_target, pose_error
 from cell.logs import topics
 from cell.logs.read import RunLog, read_log
 from cell.recipe import CellConfig, ConnectorRecipe, from_text, load_cell, load_recipe
-from cell.touch_policy import retouch_reason
+from cell.touch_policy import TouchState, half_view_mm, next_step, retouch_reason
 
 
 @dataclass
@@ -120,8 +120,9 @@ def image_pixels(schema_name: str, img, where) -> np.ndarray:
     return np.frombuffer(img.data, np.uint8).reshape(img.height, img.width, 3).copy()
 
 
-def logged_frames(log: RunLog) -> dict[str, TactileFrame]:
-    """The last peg, hole and background frames of a log, with their logged scale."""
+def logged_frames(log: RunLog, hole_from_last: int = 1) -> dict[str, TactileFrame]:
+    """The last peg and background frames of a log and its ``hole_from_last``-th hole frame
+    from the end (1: the last), with their logged scale; a hole frame it lacks is left out."""
     decode = DecoderFactory()
     scales = {m.json()["kind"]: m.json()["mm_per_pixel"] for m in log.topic(topics.TACTILE_INFO)}
     out = {}
@@ -131,9 +132,10 @@ def logged_frames(log: RunLog) -> dict[str, TactileFrame]:
         ("background", topics.TACTILE_BACKGROUND),
     ):
         msgs = log.topic(topic)
-        if not msgs:
+        back = hole_from_last if kind == "hole" else 1
+        if len(msgs) < back:
             continue
-        m = msgs[-1]
+        m = msgs[-back]
         schema = next(s for s in log.schemas.values() if s.name == m.schema)
         pixels = image_pixels(schema.name, decode.decoder_for("protobuf", schema)(m.data), log.path)
         if kind not in scales:
@@ -186,6 +188,29 @@ def _replayed_insertion(
     return ("success" if out.success else f"failed: {out.cause}"), ""
 
 
+def _replayed_reversal(
+    log: RunLog, recipe: ConnectorRecipe, est_plugin, frames: dict, last: Estimate
+) -> Estimate:
+    """A logged reversal replayed as the cell ran it: the hole touch before the last
+    re-estimated and fused with ``last`` by the cell's policy (:mod:`cell.touch_policy`),
+    each at its logged sensor pose."""
+    poses = [_pose(m.json()["T_w_sh"]) for m in log.topic(topics.FRAMES)]
+    first_frames = logged_frames(log, hole_from_last=2)
+    if len(poses) < 2 or "hole" not in first_frames:
+        raise LogError(f"{log.path}: a reversal estimate without the touch before it")
+    truths = log.topic(topics.SIM_TRUTH)
+    if len(truths) >= 2:  # SIMULATION GROUND TRUTH of the first touch, for the oracle
+        empty = np.zeros((0, 0))
+        T_true = _pose(truths[-2].json()["T_sp_sh_true"])
+        first_frames["hole"].truth = SimTruth(empty, empty, empty, empty, T_true)
+    first = est_plugin.estimate(frames["peg"], first_frames["hole"], frames.get("background"))
+    state = TouchState(reversal_of=(poses[-2], first))
+    step = next_step(last, poses[-1], recipe, half_view_mm(frames["hole"]), state)
+    if step.action != "insert" or step.estimate is None:
+        raise CellError(f"the replayed reversal was not inserted on: {step.note}")
+    return step.estimate
+
+
 def replay_log(
     path: str | Path,
     estimator: str | None = None,
@@ -221,6 +246,8 @@ def replay_log(
     note = ""
     try:
         new = est_plugin.estimate(frames["peg"], frames["hole"], frames.get("background"))
+        if logged is not None and str(logged.get("method", "")).endswith("+reversal"):
+            new = _replayed_reversal(log, recipe, est_plugin, frames, new)
     except Exception as exc:  # a failing estimator is a replay result, not a crash
         return not_replayed("failed", f"replayed estimate failed: {exc}")
     replayed = new.as_dict()
