@@ -65,6 +65,10 @@ def test_recipes_validate_reports_each_file(tmp_path):
     shipped = sorted(CONNECTORS.glob("*.yaml"))
     good = cell("recipes", "validate", *shipped, "recipes/cells/sim.yaml")
     assert good.returncode == 0 and good.stdout.count("OK ") == len(shipped) + 1
+    # what the drawing decides is printed: the symmetry, and the reversal touch where needed
+    m12 = next(line for line in good.stdout.splitlines() if "'m12_a'" in line)
+    assert "symmetry none, reversal touch" in m12
+    assert "symmetry 180° (order 2))" in good.stdout and good.stdout.count("reversal touch") == 1
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nsymmetry_deg: 70\n")
     proc = cell("recipes", "validate", bad)

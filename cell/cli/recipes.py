@@ -47,10 +47,16 @@ def recipes_validate(
         entry = {"file": str(p), "ok": True, "kind": type(obj).__name__, "name": obj.name}
         if hasattr(obj, "clearance_mm"):
             entry["clearance_mm"] = round(obj.clearance_mm(), 4)
+            entry["symmetry"] = obj.symmetry.label()
+            entry["reversal_touch"] = obj.reversal_touch
         results.append(entry)
         if not json_out:
             extra = (
-                f" (clearance {entry['clearance_mm']:.3f} mm)" if "clearance_mm" in entry else ""
+                f" (clearance {entry['clearance_mm']:.3f} mm, symmetry {entry['symmetry']}"
+                + (", reversal touch" if entry["reversal_touch"] else "")
+                + ")"
+                if "clearance_mm" in entry
+                else ""
             )
             out.print(f"OK {p}: {entry['kind']} {obj.name!r}{extra}", highlight=False)
     if json_out:
