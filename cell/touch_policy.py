@@ -179,20 +179,40 @@ def next_step(
     why, may_insert = retouch_reason(est, process)
     if not why:
         return _confirmed(est, T_c_sh, recipe, state)
-    if state.reversal_of is not None:  # the turned touch was doubtful: go on without it
-        state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    if state.reversal_of is not None:
+        return _first_of_a_doubtful_reversal(why, T_c_sh, state)
     if state.retouches < process.retouch_retries:
         n = state.retouches + 1
+        at = retouch_pose(est, process, half_view)
+        if at is not None and recipe.reversal_touch:
+            # the same way round the sensor would repeat its own error on the small feature
+            at = SE2(at.x_mm, at.y_mm, at.theta_deg + 180.0)
         return NextStep(
-            "retouch",
-            f"{why}; re-touch {n}",
-            dataclasses.replace(state, retouches=n),
-            touch_at=retouch_pose(est, process, half_view),
+            "retouch", f"{why}; re-touch {n}", dataclasses.replace(state, retouches=n), touch_at=at
         )
     if may_insert:
         note = f"{why} after {state.retouches} re-touches; inserting"
         return NextStep("insert", note, state, est)
     return NextStep("refuse", f"{why} after {state.retouches} re-touches", state)
+
+
+def _first_of_a_doubtful_reversal(why: str, T_c_sh: SE2, state: TouchState) -> NextStep:
+    """The reversal touch came out doubtful: it adds nothing, so the first touch's trusted
+    estimate is inserted on (expressed in the last touch's sensor frame)."""
+    T_c_first, first = state.reversal_of
+    state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    first_to_last = T_c_sh.inverse() @ T_c_first  # the first touch's frame in the last's
+    again = dataclasses.replace(
+        first,
+        T_sp_sh=first_to_last @ first.T_sp_sh,
+        hole_points_mm=first_to_last.apply(first.hole_points_mm)
+        if len(first.hole_points_mm)
+        else first.hole_points_mm,
+        hole_height_mm=None,  # an image of the first touch: it does not lie on the last's
+        method=f"{first.method}+reversal-doubtful",
+    )
+    note = f"reversal touch doubtful ({why}); inserting on the first touch's estimate"
+    return NextStep("insert", note, state, again)
 
 
 def _confirmed(est: Estimate, T_c_sh: SE2, recipe: ConnectorRecipe, state: TouchState) -> NextStep:

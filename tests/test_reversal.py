@@ -9,6 +9,7 @@ import pytest
 from shapely import affinity
 from shapely.geometry import Point, Polygon, box
 
+from cell.contracts import Estimate
 from cell.geometry import SE2
 from cell.logs.read import read_log
 from cell.logs.replay import replay_log
@@ -22,6 +23,7 @@ from cell.reversal import (
 )
 from cell.runner import Runner
 from cell.symmetry import Symmetry
+from cell.touch_policy import TouchState, next_step
 from tests.conftest import CONNECTORS, SIM_CELL
 
 
@@ -152,3 +154,45 @@ def test_an_m12_cycle_whose_two_touches_disagree_aborts_before_inserting(tmp_pat
     assert "stiffness_insert" not in [
         m.json()["dest"] for m in read_log(result.log).topic("/cell/state")
     ]
+
+
+def _estimate(theta_deg: float, ambiguous: bool = False) -> Estimate:
+    peg = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    return Estimate(
+        SE2(0.2, -0.1, theta_deg), 0.95, 0.9, 0.2, ambiguous, "t2i", 0.1, peg, peg.copy()
+    )
+
+
+def test_the_policy_reverses_a_trusted_m12_estimate_and_fuses_the_turned_one(recipes):
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    first = next_step(_estimate(30.0), SE2(), m12, view, TouchState())
+    assert first.action == "reverse" and abs(first.touch_at.theta_deg) == pytest.approx(180.0)
+    sensor = first.touch_at  # the turned touch's frame in the first's
+    second_est = _estimate(0.0)  # chosen so that it places the peg 2° from the first
+    second_est.T_sp_sh = sensor.inverse() @ SE2(0.2, -0.1, 32.0)
+    second = next_step(second_est, sensor, m12, view, first.state)
+    assert second.action == "insert" and second.estimate.method == "t2i+reversal"
+    assert (sensor @ second.estimate.T_sp_sh).theta_deg == pytest.approx(31.0)
+    assert second.state.reversal_tried and second.state.retouches == 0
+
+
+def test_a_doubtful_reversal_touch_leaves_the_first_touchs_estimate_to_insert_on(recipes):
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    first = next_step(_estimate(30.0), SE2(), m12, view, TouchState())
+    sensor = first.touch_at
+    doubtful = next_step(_estimate(10.0, ambiguous=True), sensor, m12, view, first.state)
+    assert doubtful.action == "insert" and "reversal touch doubtful" in doubtful.note
+    assert doubtful.estimate.method == "t2i+reversal-doubtful"
+    placed = sensor @ doubtful.estimate.T_sp_sh  # the first estimate, wherever it is expressed
+    assert placed.theta_deg == pytest.approx(30.0)
+    assert (placed.x_mm, placed.y_mm) == pytest.approx((0.2, -0.1))
+
+
+def test_an_m12_re_touch_turns_the_sensor_and_a_usb_c_one_does_not(recipes):
+    view = (9.0, 7.0)
+    for name, turn in (("m12_a", 180.0), ("usb_c", 0.0)):
+        step = next_step(_estimate(30.0, ambiguous=True), SE2(), recipes[name], view, TouchState())
+        assert step.action == "retouch" and step.state.retouches == 1
+        assert abs(step.touch_at.theta_deg) == pytest.approx(turn)
+    trusted = next_step(_estimate(30.0), SE2(), recipes["usb_c"], view, TouchState())
+    assert trusted.action == "insert" and trusted.note == ""

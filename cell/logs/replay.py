@@ -246,7 +246,7 @@ def replay_log(
     note = ""
     try:
         new = est_plugin.estimate(frames["peg"], frames["hole"], frames.get("background"))
-        if logged is not None and str(logged.get("method", "")).endswith("+reversal"):
+        if logged is not None and "+reversal" in str(logged.get("method", "")):
             new = _replayed_reversal(log, recipe, est_plugin, frames, new)
     except Exception as exc:  # a failing estimator is a replay result, not a crash
         return not_replayed("failed", f"replayed estimate failed: {exc}")
