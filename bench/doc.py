@@ -32,6 +32,11 @@ SECTIONS = (
         "--out docs/benchmarks/zeroshot/one-touch",
     ),
     (
+        "zeroshot/retouch/estimation",
+        "cell bench estimation --connector all --method touch2insert+retouch --model cnn "
+        "--out docs/benchmarks/zeroshot/retouch",
+    ),
+    (
         "zeroshot/insertion",
         "cell bench insertion --connector all --estimator touch2insert --cycles 100 "
         "--out docs/benchmarks/zeroshot",
@@ -40,6 +45,9 @@ SECTIONS = (
 
 TITLES = {
     "zeroshot/one-touch/estimation": "Zero-shot: every shipped connector, the CNN, one touch",
+    "zeroshot/retouch/estimation": (
+        "Zero-shot: every shipped connector, the CNN, as the cell touches (re-touch, reversal)"
+    ),
     "zeroshot/insertion": "Zero-shot: insertion of every shipped connector",
     "cnn/estimation": "Estimation with the CNN",
     "cnn-bfloat16/estimation": "Estimation with the CNN in bfloat16 (the precision param)",
