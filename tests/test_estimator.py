@@ -12,7 +12,7 @@ from cell.contracts import PluginContext, TactileFrame
 from cell.errors import EstimationError, PluginError
 from cell.geometry import SE2, pose_error, rounded_rectangle, wrap_deg
 from cell.symmetry import Symmetry
-from plugins.estimator import filtering, photometric
+from plugins.estimator import boundary_fit, filtering, photometric
 from plugins.estimator.oracle import OracleEstimator
 from plugins.estimator.poisson import PoissonSolver
 from plugins.estimator.registration import (
@@ -298,6 +298,30 @@ def test_an_opening_run_out_of_the_view_is_flagged_and_a_centred_one_is_not(reci
     assert np.hypot(centre[0] - 0.5, centre[1] + 3.5) < 0.6  # the whole opening's centre
     peg, hole, bg = _frames(recipe, SE2(), SE2(0.5, -1.0, 90.0), 7)
     assert not estimator.estimate(peg, hole, bg).opening_cut_by_view
+
+
+def test_only_an_opening_wide_enough_for_one_bulge_offset_is_placed_by_its_outline():
+    from shapely.geometry import Point, box
+
+    assert boundary_fit.mostly_wide(box(0, 0, 10, 4))  # 4 mm wide: an HDMI receptacle
+    assert not boundary_fit.mostly_wide(box(0, 0, 10, 2.7))  # a USB-C slot pinches
+    groove = Point(0, 0).buffer(4.2).difference(Point(0, 0).buffer(3.1))
+    assert not boundary_fit.mostly_wide(groove.union(Point(0, 0).buffer(1.8)))  # an RCA socket
+    assert not boundary_fit.mostly_wide(box(0, 0, 0, 0))  # no area: nothing to fit
+
+
+def test_an_opening_cut_by_the_view_is_placed_by_its_outline_not_pulled_into_the_view(recipes):
+    """A third of the HDMI receptacle runs out of the view: ICP's filled clouds would pull
+    the whole peg cloud toward what is left in view (1.2 mm off on this development pose);
+    the outline inside the view places it."""
+    recipe = recipes["hdmi_a"]
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    truth = SE2(-0.28, -3.6, 240.3)
+    peg, hole, bg = _frames(recipe, SE2(), truth, 5)
+    est = estimator.estimate(peg, hole, bg)
+    assert est.opening_cut_by_view
+    trans, rot = pose_error(est.T_sp_sh, truth, recipe.symmetry)
+    assert trans < 0.3 and rot < 1.5, f"{trans:.3f} mm {rot:.2f} deg"
 
 
 def test_precision_param_picks_the_cnn_arithmetic_and_rejects_what_cannot_run(recipes):

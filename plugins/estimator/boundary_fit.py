@@ -34,6 +34,12 @@ HUBER_MM = 0.1
 #: counterpart in the hole's touch (the rim of a plug's cavity over an opening that looks
 #: solid at the press depth); ICP has brought every true counterpart well within it
 REJECT_MM = 0.3
+#: mm, as a radius: an opening at least twice this wide keeps the gel's bulge an even
+#: distance short of its walls (the fit's one offset). Narrower (USB-C's 2.7 mm slot, the
+#: Lightning receptacle, an RCA socket's 1.1 mm groove) it pinches more at the ends and in
+#: the groove than along the walls, and the outline's landing is off by 0.1–0.3 mm
+#: (development poses)
+WIDE_RADIUS_MM = 1.5
 
 
 @dataclass(frozen=True)
@@ -68,6 +74,14 @@ class DistanceField:
         gx = ndimage.map_coordinates(self.grad[0], coords, order=1)
         gy = ndimage.map_coordinates(self.grad[1], coords, order=1)
         return d, np.column_stack([gx, gy]), ok
+
+
+def mostly_wide(opening, radius_mm: float = WIDE_RADIUS_MM, share: float = 0.5) -> bool:
+    """Whether at least ``share`` of an opening's area (a shapely geometry, mm) lies in parts
+    at least ``2 * radius_mm`` wide (its morphological opening by a disk of that radius):
+    where the one-offset outline model holds."""
+    area = float(opening.area)
+    return area > 0 and float(opening.buffer(-radius_mm).buffer(radius_mm).area) >= share * area
 
 
 def outline_points(mask: np.ndarray, mm_per_pixel: float, step: int = 1) -> np.ndarray:

@@ -21,7 +21,9 @@ that is not a twin; ``ambiguous`` flags a rival within ``measure_margin`` that t
 measurement could not decide (``rival_turn_deg`` then says by how much the estimate could be
 turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the measurement).
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
-estimate's largest errors are there: the cut end pulls the peg cloud along its length).
+estimate's largest errors are there); such an estimate of an opening wide enough for the
+outline model (:func:`boundary_fit.mostly_wide`) is placed by the outlines inside the view
+alone, since ICP's filled clouds pull the peg toward what is left of the opening.
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
@@ -69,6 +71,10 @@ from plugins.sensor.heightmap import pixel_to_mm
 #: basin, and how far (deg) it may turn it (see Touch2InsertEstimator._outline_refined)
 BASIN_MM = 0.5
 BASIN_DEG = 20.0
+#: how far (mm) the outline fit may move the landing of an opening cut by the view: ICP's
+#: filled clouds pull the whole peg cloud toward what is left of a cut opening, by up to half
+#: the cut (1.7 mm on the development poses), the outline inside the view does not
+CUT_BASIN_MM = 2.0
 
 
 def _same_placement(
@@ -83,15 +89,17 @@ def _same_placement(
     return bool(near and symmetry.residual_deg(a.theta_deg - b.theta_deg) <= deg)
 
 
-def in_basin(moved: SE2, start: SE2, anchor: np.ndarray, symmetry: Symmetry) -> bool:
+def in_basin(
+    moved: SE2, start: SE2, anchor: np.ndarray, symmetry: Symmetry, mm: float = BASIN_MM
+) -> bool:
     """Whether ``moved`` stays in the basin of ``start``: where they land the peg cloud's
-    centre ``anchor`` (2,), mm, is within ``BASIN_MM``, and they differ by at most
-    ``BASIN_DEG`` or a quarter of the symmetry's period if less."""
+    centre ``anchor`` (2,), mm, is within ``mm``, and they differ by at most ``BASIN_DEG``
+    or a quarter of the symmetry's period if less."""
     landed = moved.apply(anchor[None])[0] - start.apply(anchor[None])[0]
     turned = abs(wrap_deg(moved.theta_deg - start.theta_deg))
     period = symmetry.period_deg
     limit_deg = min(BASIN_DEG, period / 4.0) if period else BASIN_DEG
-    return bool(np.hypot(*landed) <= BASIN_MM and turned <= limit_deg)
+    return bool(np.hypot(*landed) <= mm and turned <= limit_deg)
 
 
 def _require_points(peg_pts: np.ndarray, hole_pts: np.ndarray, least: int = 10) -> None:
@@ -169,6 +177,8 @@ class Touch2InsertEstimator(Estimator):
         # opening's hull with its lead-in (a background around a finite face is)
         self.max_opening_hull_mm2 = None
         opening = self.recipe.hole.opening_polygon()
+        #: an opening cut by the view is placed by its outline (one wide enough for it)
+        self.outline_places_cut = boundary_fit.mostly_wide(opening)
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
@@ -340,6 +350,23 @@ class Touch2InsertEstimator(Estimator):
         shift = landed - rot.apply(anchor[None])[0]
         return SE2(float(shift[0]), float(shift[1]), turned.theta_deg)
 
+    def _landed_by_outline(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
+        """The estimate of an opening cut by the view, placed by the outlines alone (turn and
+        landing): only the outline inside the view counts there, while ICP's filled clouds
+        pull the peg cloud toward the part of the opening left in view. Two passes (the first
+        starts up to ``CUT_BASIN_MM`` off, with most of the outline beyond the fit's reach);
+        unchanged when the fit lacks points or leaves that basin about ``anchor`` (the peg
+        cloud's centre, (2,), mm)."""
+        moved = transform
+        for _ in range(2):
+            fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, moved)
+            if not np.isfinite(fit.rms_mm):
+                return transform
+            moved = fit.transform
+        if not in_basin(moved, transform, anchor, self.recipe.symmetry, CUT_BASIN_MM):
+            return transform
+        return moved
+
     def _decide(
         self, best: SE2, rivals: list[SE2], masks: _TouchMasks, peg_pts: np.ndarray
     ) -> discriminate.Decision:
@@ -460,9 +487,11 @@ class Touch2InsertEstimator(Estimator):
         if rival.close and masks is not None:
             settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
             transform, ambiguous, evidence, rival_turn, retouch_at = settled
+        cut = view is not None and filtering.reaches_view_border(hole_pts, view)
+        if cut and masks is not None and self.outline_places_cut:
+            transform = self._landed_by_outline(transform, masks, anchor)
         if transform is not best.transform:
             ratio = self._ratio(transform, grids)
-        cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if self.recipe.symmetry.round:  # a round part has no rotation to estimate
             transform = canonical_round(transform, anchor)
         return Estimate(
