@@ -318,24 +318,33 @@ class Touch2InsertEstimator(Estimator):
         )
 
     def _outline_refined(
-        self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray | None = None
+        self,
+        transform: SE2,
+        masks: _TouchMasks,
+        anchor: np.ndarray | None = None,
+        basin_mm: float = BASIN_MM,
+        passes: int = 1,
     ) -> SE2:
-        """``transform`` refined on the outlines (:mod:`plugins.estimator.boundary_fit`);
-        unchanged when the fit lacks points or, with ``anchor`` (the peg cloud's centre, (2,),
-        mm), leaves ICP's basin: the winner keeps its place, while a rival may fall onto
-        another. The basin is where the part lands, not the frame's origin (a turn about a
-        part 4 mm off the origin moves the origin's image by more than the part): the anchor
-        lands within ``BASIN_MM`` and the turn is within ``BASIN_DEG``, or a quarter of the
-        symmetry's period if less (a quarter turn of a square is another placement, never a
-        ripple). ICP's lattice ripples stop it up to about 9° off (development poses)."""
-        fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, transform)
-        if not np.isfinite(fit.rms_mm):
-            return transform
+        """``transform`` refined on the outlines (:mod:`plugins.estimator.boundary_fit`), in
+        ``passes`` fits each from the last; unchanged when a fit lacks points or, with
+        ``anchor`` (the peg cloud's centre, (2,), mm), the result leaves ICP's basin: the
+        winner keeps its place, while a rival may fall onto another. The basin is where the
+        part lands, not the frame's origin (a turn about a part 4 mm off the origin moves the
+        origin's image by more than the part): the anchor lands within ``basin_mm`` and the
+        turn is within ``BASIN_DEG``, or a quarter of the symmetry's period if less (a
+        quarter turn of a square is another placement, never a ripple). ICP's lattice
+        ripples stop it up to about 9° off (development poses)."""
+        moved = transform
+        for _ in range(passes):
+            fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, moved)
+            if not np.isfinite(fit.rms_mm):
+                return transform
+            moved = fit.transform
         if anchor is not None and not in_basin(
-            fit.transform, transform, anchor, self.recipe.symmetry
+            moved, transform, anchor, self.recipe.symmetry, basin_mm
         ):
             return transform
-        return fit.transform
+        return moved
 
     def _turned_by_outline(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
         """The winner turned as the outlines say (the boundary pins a turn that the filled
@@ -354,18 +363,9 @@ class Touch2InsertEstimator(Estimator):
         """The estimate of an opening cut by the view, placed by the outlines alone (turn and
         landing): only the outline inside the view counts there, while ICP's filled clouds
         pull the peg cloud toward the part of the opening left in view. Two passes (the first
-        starts up to ``CUT_BASIN_MM`` off, with most of the outline beyond the fit's reach);
-        unchanged when the fit lacks points or leaves that basin about ``anchor`` (the peg
-        cloud's centre, (2,), mm)."""
-        moved = transform
-        for _ in range(2):
-            fit = boundary_fit.fit_outline(masks.peg_outline, masks.field, moved)
-            if not np.isfinite(fit.rms_mm):
-                return transform
-            moved = fit.transform
-        if not in_basin(moved, transform, anchor, self.recipe.symmetry, CUT_BASIN_MM):
-            return transform
-        return moved
+        starts up to ``CUT_BASIN_MM`` off, with most of the outline beyond the fit's reach),
+        kept within that basin about ``anchor`` (the peg cloud's centre, (2,), mm)."""
+        return self._outline_refined(transform, masks, anchor, CUT_BASIN_MM, passes=2)
 
     def _decide(
         self, best: SE2, rivals: list[SE2], masks: _TouchMasks, peg_pts: np.ndarray
