@@ -36,11 +36,8 @@ def _problems(domain, ds) -> list[list[str]]:
     bg = ds.background().image
     out = []
     for i in range(len(ds.poses)):
-        found = []
-        for frame in ds.frames(i):
-            image = match_illumination(frame.image, bg)
-            found += domain_problems(domain, image, bg, frame.kind)
-        out.append(found)
+        touches = [(f.kind, match_illumination(f.image, bg)) for f in ds.frames(i)]
+        out.append(domain_problems(domain, touches, bg))
     return out
 
 
@@ -67,7 +64,7 @@ def test_colours_the_calibration_never_showed_are_refused_on_the_same_background
 def test_a_frame_without_contact_is_refused_as_too_light(domain, touches):
     ds = touches["usb_c"]
     bg = ds.background().image
-    (found,) = [domain_problems(domain, bg.copy(), bg, "hole")]
+    found = domain_problems(domain, [("hole", bg.copy())], bg)
     assert found == [found[0]] and "no contact, or too light a press" in found[0]
 
 
@@ -78,7 +75,21 @@ def test_colours_near_the_border_where_no_press_was_centred_are_not_counted(doma
     bg = ds.background().image
     hole = match_illumination(ds.frames(0)[1].image, bg)
     assert domain["press_centre_box_px"][1] < hole.shape[0] - 30
-    assert domain_problems(domain, hole, bg, "hole") == []
+    assert domain_problems(domain, [("hole", hole)], bg) == []
     whole_frame = {k: v for k, v in domain.items() if k != "press_centre_box_px"}
-    (problem,) = domain_problems(whole_frame, hole, bg, "hole")
+    (problem,) = domain_problems(whole_frame, [("hole", hole)], bg)
     assert "colours the calibration's presses never showed" in problem
+
+
+def test_a_hole_frames_steep_walls_do_not_refuse_the_sensor_its_peg_touch_shows_to_be_known(
+    domain, recipes
+):
+    # a development pose (never the grid): the USB-C opening's walls, steeper than a ball's
+    # slopes, lie inside the presses' box; alone they show more unseen colours than the
+    # tolerance, pooled with the same sensor's peg touch they do not
+    ds = touch_dataset(recipes["usb_c"], [SE2(2.50, 3.05, 359.9)], 77)
+    bg = ds.background().image
+    peg, hole = [(f.kind, match_illumination(f.image, bg)) for f in ds.frames(0)]
+    (alone,) = domain_problems(domain, [hole], bg)
+    assert "(hole " in alone and "colours the calibration's presses never showed" in alone
+    assert domain_problems(domain, [peg, hole], bg) == []

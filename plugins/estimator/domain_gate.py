@@ -14,7 +14,8 @@ they lie outside it, the estimate is refused with the reason (:func:`domain_prob
   so a part's colours lie among a ball's on the same sensor). A ball shows every slope
   direction only around its centre, and the sensor answers a slope with other colours near
   its border, so only contact pixels inside the box of the presses' centres are counted:
-  elsewhere the calibration says nothing;
+  elsewhere the calibration says nothing. The share is pooled over an estimate's touches
+  (one sensor), since a hole's steep walls alone show a few unseen colours;
 - **contact contrast**: the strongest difference in the frame, against the range the
   calibration's presses spanned (a faint or a saturated touch).
 
@@ -23,6 +24,7 @@ Images are RGB uint8 (H, W, 3); differences in grey levels summed over the chann
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,9 +41,13 @@ SHADING_TOLERANCE = 0.08
 #: colour differences are binned per channel in bins this wide (grey levels), from −BIN_RANGE
 COLOUR_BIN = 8
 BIN_RANGE = 256
-#: the share of a frame's contact pixels whose colour bin (or a neighbour) the calibration never
-#: showed, above which the frame is refused
-UNSEEN_COLOUR_TOLERANCE = 0.15
+#: the share of an estimate's contact pixels (its frames pooled) whose colour bin (or a
+#: neighbour) the calibration never showed, above which the frames are refused: halfway
+#: between the most its own sensor showed (0.06) and the least a 1.6× stiffer gel showed
+#: (0.17) on development poses (random seed 77, 48 per shipped connector; see domain_problems)
+UNSEEN_COLOUR_TOLERANCE = 0.11
+#: fewer contact pixels than this (inside the presses' box) say nothing about colours
+MIN_CONTACT_PIXELS = 50
 #: the strongest difference may be this far below the calibration's weakest press (p5), or
 #: above its strongest (p95)
 CONTRAST_RANGE = (0.2, 3.0)
@@ -120,10 +126,8 @@ def domain_statistics(background: np.ndarray, presses: list[np.ndarray]) -> dict
     }
 
 
-def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.ndarray,
-                    what: str) -> list[str]:  # fmt: skip
-    """Why ``frame`` (the ``what`` touch) and its background lie outside ``domain``
-    ([] when they do not): one sentence per check that fails."""
+def _background_problems(domain: dict[str, Any], background: np.ndarray) -> list[str]:
+    """Why ``background`` is not the calibration's sensor's: brightness and shading."""
     problems = []
     want = np.asarray(domain["background_mean_rgb"])
     have = background.reshape(-1, 3).mean(axis=0)
@@ -140,30 +144,67 @@ def domain_problems(domain: dict[str, Any], frame: np.ndarray, background: np.nd
             f"the background's shading differs from the calibration's by {shading.max():.0%} "
             "of its brightness (another camera, gel or lighting)"
         )
-    diff = _difference(frame, background)
+    return problems
+
+
+def _unseen_colours(domain: dict[str, Any], diff: np.ndarray) -> tuple[int, int]:
+    """(contact pixels whose colour the calibration never showed, contact pixels counted)
+    of one frame's difference; only pixels inside the box of the presses' centres count."""
     where = contact_pixels(diff)
     if "press_centre_box_px" in domain:  # a record without the box (older): the whole frame
         r0, r1, c0, c1 = domain["press_centre_box_px"]
         inside = np.zeros_like(where)
         inside[r0 : r1 + 1, c0 : c1 + 1] = True
         where &= inside
-    if where.sum() >= 50:
-        seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))
-        unseen = float(np.mean(~np.isin(colour_bins(diff, where), seen)))
-        if unseen > UNSEEN_COLOUR_TOLERANCE:
-            problems.append(
-                f"{unseen:.0%} of the {what} contact's pixels have colours the calibration's "
-                "presses never showed (other LEDs, camera or gel)"
-            )
+    if not where.any():
+        return 0, 0
+    seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))
+    return int((~np.isin(colour_bins(diff, where), seen)).sum()), int(where.sum())
+
+
+def _contrast_problem(domain: dict[str, Any], diff: np.ndarray, what: str) -> list[str]:
+    """Why one frame's strongest difference lies outside the presses' range ([] if not)."""
     p5, _, p95 = domain["contact_peak_p5_p50_p95"]
     peak = float(np.abs(diff).sum(axis=2).max())
-    if peak < CONTRAST_RANGE[0] * p5 or peak > CONTRAST_RANGE[1] * p95:
+    if CONTRAST_RANGE[0] * p5 <= peak <= CONTRAST_RANGE[1] * p95:
+        return []
+    return [
+        f"the {what} frame's strongest difference {peak:.0f} grey levels from the "
+        f"background is outside what the calibration's presses covered ({p5:.0f}–{p95:.0f}"
+        f"; {'no contact, or too light a press' if peak < p5 else 'saturated'})"
+    ]
+
+
+def domain_problems(domain: dict[str, Any], frames: Sequence[tuple[str, np.ndarray]],
+                    background: np.ndarray) -> list[str]:  # fmt: skip
+    """Why the touches ``frames`` ((kind, image) pairs, one estimate's) and their background
+    lie outside ``domain`` ([] when they do not): one sentence per check that fails.
+
+    The colour check pools the frames' contact pixels: it asks whether the *sensor* answers
+    slopes with the calibration's colours, and the frames of one estimate share a sensor. A
+    hole frame alone can be a poor witness: its opening's walls are steeper than a ball's
+    slopes near its rim, and where they lie in the box of the presses' centres a few of
+    their colours are unseen on the calibration's own sensor (development poses, random seed
+    77, 48 per shipped connector: up to 13 % of a hole frame, up to 6 % pooled; the same
+    poses with a 1.6× stiffer gel: at least 10 % of a hole frame, at least 17 % pooled).
+    """
+    problems = _background_problems(domain, background)
+    contrast: list[str] = []
+    unseen = counted = 0
+    shares = []
+    for what, image in frames:
+        diff = _difference(image, background)
+        u, n = _unseen_colours(domain, diff)
+        unseen, counted = unseen + u, counted + n
+        if n:
+            shares.append(f"{what} {u / n:.0%}")
+        contrast += _contrast_problem(domain, diff, what)
+    if counted >= MIN_CONTACT_PIXELS and unseen / counted > UNSEEN_COLOUR_TOLERANCE:
         problems.append(
-            f"the {what} frame's strongest difference {peak:.0f} grey levels from the "
-            f"background is outside what the calibration's presses covered ({p5:.0f}–{p95:.0f}"
-            f"; {'no contact, or too light a press' if peak < p5 else 'saturated'})"
+            f"{unseen / counted:.0%} of the touches' contact pixels ({', '.join(shares)}) have "
+            "colours the calibration's presses never showed (other LEDs, camera or gel)"
         )
-    return problems
+    return problems + contrast
 
 
 #: the statistics a domain record must hold for the gate

@@ -421,12 +421,13 @@ class Touch2InsertEstimator(Estimator):
         """Refuse frames outside what the model was calibrated on, naming why."""
         if self.domain is None:
             return
-        problems = []
+        touches = []
         for frame in (peg, hole):
             image = frame.image
             if self.reconstructor.illumination_correction:
                 image = match_illumination(image, background.image)  # as the model reads it
-            problems += domain_problems(self.domain, image, background.image, frame.kind or "touch")
+            touches.append((frame.kind or "touch", image))
+        problems = domain_problems(self.domain, touches, background.image)
         if problems:
             unique = list(dict.fromkeys(problems))
             raise EstimationError("frames outside the calibration's domain: " + "; ".join(unique))
