@@ -22,6 +22,10 @@ robot:
     gripper:
       port: loopback:gripper
       slave: 9
+      # the 2F simulator is a thread on this machine's shared cores, not an RS-485 device:
+      # beside CPU burners it may answer later than a real 2F's 100 ms (the faults it
+      # injects are replies, not delays)
+      timeout_s: 0.5
     ft_sensor:
       kind: ft300
       port: loopback:ft300
