@@ -223,6 +223,12 @@ class PoseError:
     trusted: bool | None = None
     #: the estimate's confidence (None for a method that reports none)
     confidence: float | None = None
+    #: why the cell would touch again before inserting ("" when it would insert as it stands;
+    #: :func:`cell.touch_policy.retouch_reason`)
+    doubt: str = ""
+    #: whether the cell may insert on it once its re-touches are spent: confident and not
+    #: ambiguous (an opening cut by the view still may); None as ``trusted``
+    insertable: bool | None = None
 
     def confidently_wrong(self) -> bool:
         """Trusted, yet off by more than 0.5 mm or 5° (modulo the part's symmetry)."""
@@ -307,13 +313,14 @@ def estimation_errors(
         if failed:
             out.append(PoseError(math.nan, math.nan, seconds, failed))
             continue
-        trusted = confidence = None
+        trusted = confidence = insertable = None
+        doubt = ""
         if isinstance(est, Estimate):  # a method with a confidence: would the cell insert?
-            trusted = retouch_reason(est, ds.recipe.process)[0] == ""
-            confidence = est.confidence
+            doubt, insertable = retouch_reason(est, ds.recipe.process)
+            trusted, confidence = doubt == "", est.confidence
             est = est.T_sp_sh
         et, er = pose_error(est, truth, symmetry)
-        out.append(PoseError(et, er, seconds, "", est, trusted, confidence))
+        out.append(PoseError(et, er, seconds, "", est, trusted, confidence, doubt, insertable))
         if progress:
             progress()
     return out
@@ -377,7 +384,10 @@ def retouched_errors(
             states[i] = step.state
             if step.action == "insert":
                 et, er = pose_error(step.estimate.T_sp_sh, t.truth, symmetry)
-                out[i] = PoseError(et, er, t.seconds, "", step.estimate.T_sp_sh, True)
+                out[i] = PoseError(
+                    et, er, t.seconds, "", step.estimate.T_sp_sh, True,
+                    step.estimate.confidence, "", True,
+                )  # fmt: skip
             elif step.action == "refuse":
                 out[i] = PoseError(math.nan, math.nan, t.seconds, step.note)
             else:
@@ -526,6 +536,51 @@ def estimation_table(
                 table.rows.append(estimation_row(name, ds.recipe, errs, {"re-touched": n}))
     table.notes += ESTIMATION_NOTES + failure_notes(results)
     return table, results
+
+
+#: the columns of the per-pose CSV (:func:`write_pose_errors`)
+POSE_COLUMNS = [
+    "method",
+    "connector",
+    "pose",
+    "true x mm",
+    "true y mm",
+    "true theta deg",
+    "trans mm",
+    "rot deg",
+    "confidence",
+    "doubt",
+    "insertable",
+    "failed",
+    "seconds",
+]
+
+
+def write_pose_errors(
+    path: Path, datasets: list[TouchDataset], results: dict[tuple[str, str], list[PoseError]]
+) -> Path:
+    """Every estimate of the table as one CSV row (:data:`POSE_COLUMNS`): the pose it was
+    made at (the first touch's truth: hole in sensor frame, mm and degrees), its errors
+    (mm, degrees modulo the part's symmetry; empty when it failed), its confidence, why the
+    cell would touch again ("" if it would insert) and whether it may insert on it. For a
+    ``+retouch`` row the errors are those of the estimate inserted on."""
+    poses = {ds.recipe.name: ds.poses for ds in datasets}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(POSE_COLUMNS)
+        for (method, connector), errors in results.items():
+            for i, (truth, e) in enumerate(zip(poses[connector], errors, strict=True)):
+                w.writerow([
+                    method, connector, i,
+                    f"{truth.x_mm:.4f}", f"{truth.y_mm:.4f}", f"{truth.theta_deg % 360:.3f}",
+                    "" if e.failed else f"{e.trans_mm:.4f}",
+                    "" if e.failed or math.isnan(e.rot_deg) else f"{e.rot_deg:.3f}",
+                    "" if e.confidence is None else f"{e.confidence:.3f}",
+                    e.doubt, "" if e.insertable is None else e.insertable, e.failed,
+                    f"{e.seconds:.3f}",
+                ])  # fmt: skip
+    return path
 
 
 def failure_notes(results: dict[tuple[str, str], list[PoseError]]) -> list[str]:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.conftest import CONNECTORS, ROOT
 from tests.helpers import recipe_copy
@@ -166,6 +167,29 @@ def test_bench_estimation_on_a_development_pose_set_says_so_and_refuses_unknown_
     )
     swept = bench(tmp_path, "estimation", "--sweep", "--pose-set", "random")
     assert swept.returncode == 2 and "--sweep draws its own poses" in swept.stderr
+
+
+def test_bench_estimation_per_pose_writes_every_estimate_that_makes_the_table(tmp_path):
+    args = ["estimation", "--connector", "usb_c", "--poses", "2", "--seed", "78"]
+    args += ["--pose-set", "edge", "--method", "touch2insert", "--method", "gt-height"]
+    args += ["--model", "cnn"]
+    proc = bench(tmp_path, *args, "--per-pose", "--out", tmp_path / "out", "--json")
+    assert proc.returncode == 0, proc.stderr
+    table = {r["method"]: r for r in json.loads(proc.stdout)["rows"]}
+    with (tmp_path / "out" / "estimation-poses.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["method"], r["pose"]) for r in rows] == [
+        ("touch2insert[cnn]", "0"), ("touch2insert[cnn]", "1"),
+        ("gt-height", "0"), ("gt-height", "1"),
+    ]  # fmt: skip
+    for method, row in table.items():
+        mine = [float(r["trans mm"]) for r in rows if r["method"] == method]
+        assert np.mean(mine) == pytest.approx(row["trans mean"], abs=1e-4)
+    for r in rows:  # edge poses: openings run off the view, and the cell says so
+        assert r["doubt"] == "hole opening cut by the edge of the view"
+        assert r["insertable"] == "True" and 0.0 < float(r["confidence"]) <= 1.0
+    alone = bench(tmp_path, "estimation", "--poses", "1", "--per-pose")
+    assert alone.returncode == 2 and "give --out" in alone.stderr
 
 
 def test_bench_reconstruction_writes_markdown_and_csv(tmp_path):

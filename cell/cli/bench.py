@@ -152,12 +152,21 @@ def bench_estimation(
         "--sweep",
         help="instead: error against noise, illumination drift, press depth, hole off view",
     ),
+    per_pose: bool = typer.Option(
+        False,
+        "--per-pose",
+        help="also write every estimate as a row of estimation-poses.csv in --out (pose, "
+        "errors, confidence, why the cell would touch again, whether it may insert)",
+    ),
     executor: str = EXECUTOR_OPTION,
     address: str | None = ADDRESS_OPTION,
     workers: int | None = WORKERS_OPTION,
 ) -> None:
     """Paper Table I: pose error over the 512-pose grid (Δx, Δy ∈ ±{1..4} mm, Δθ every 45°),
     or over a seeded development pose set."""
+    if per_pose and (out_dir is None or sweep):
+        _fail("--per-pose writes estimation-poses.csv into --out, for the estimation table "
+              "(not --sweep): give --out")  # fmt: skip
     _check_methods(method)
     _check_estimator_settings(model, precision, sweep)
     _check_pose_set(pose_set, sweep)
@@ -193,6 +202,10 @@ def bench_estimation(
                                           runner)  # fmt: skip
     if runner.name != "local":
         table.notes.append(f"estimates run as {runner.name} tasks ({runner.cpus} CPUs)")
+    if per_pose and out_dir is not None:
+        from bench.evaluation import write_pose_errors
+
+        err.print(f"wrote {write_pose_errors(out_dir / 'estimation-poses.csv', datasets, results)}")
     if out_dir is not None:
         from bench.evaluation import add_reference_errors
 
