@@ -41,7 +41,7 @@ benchmarks: $(STAMP)
 	$(BIN)/cell bench estimation --method touch2insert --model cnn --precision bfloat16 --out $(BENCH_OUT)/cnn-bfloat16
 	$(BIN)/cell bench estimation --sweep --model cnn --out $(BENCH_OUT)
 	$(BIN)/cell bench insertion --cycles 100 --out $(BENCH_OUT)
-	$(BIN)/cell bench estimation --connector all --method touch2insert --model cnn --out $(BENCH_OUT)/zeroshot/one-touch
+	$(BIN)/cell bench estimation --connector all --method touch2insert --model cnn --per-pose --out $(BENCH_OUT)/zeroshot/one-touch
 	$(BIN)/cell bench estimation --connector all --method touch2insert+retouch --model cnn --out $(BENCH_OUT)/zeroshot/retouch
 	$(BIN)/cell bench insertion --connector all --estimator touch2insert --cycles 100 --out $(BENCH_OUT)/zeroshot
 	$(BIN)/python -m bench.doc $(BENCH_OUT) > docs/benchmarks.md

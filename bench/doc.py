@@ -28,7 +28,7 @@ SECTIONS = (
     ("insertion", "cell bench insertion --cycles 100 --out docs/benchmarks"),
     (
         "zeroshot/one-touch/estimation",
-        "cell bench estimation --connector all --method touch2insert --model cnn "
+        "cell bench estimation --connector all --method touch2insert --model cnn --per-pose "
         "--out docs/benchmarks/zeroshot/one-touch",
     ),
     (
