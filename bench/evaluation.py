@@ -231,8 +231,11 @@ class PoseError:
     insertable: bool | None = None
 
     def confidently_wrong(self) -> bool:
-        """Trusted, yet off by more than 0.5 mm or 5° (modulo the part's symmetry)."""
-        return bool(self.trusted) and not self.failed and (self.trans_mm > 0.5 or self.rot_deg > 5)
+        """Confident and not ambiguous (``insertable``: an opening cut by the view counts, as
+        the cell may insert on it once its re-touches are spent), yet off by more than 0.5 mm
+        or 5° (modulo the part's symmetry): issue 15's definition."""
+        off = self.trans_mm > 0.5 or self.rot_deg > 5
+        return bool(self.insertable) and not self.failed and off
 
 
 def t2i_estimator(recipe, model: str, precision: str = "float32"):
