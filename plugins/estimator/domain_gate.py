@@ -147,9 +147,9 @@ def _background_problems(domain: dict[str, Any], background: np.ndarray) -> list
     return problems
 
 
-def _unseen_colours(domain: dict[str, Any], diff: np.ndarray) -> tuple[int, int]:
-    """(contact pixels whose colour the calibration never showed, contact pixels counted)
-    of one frame's difference; only pixels inside the box of the presses' centres count."""
+def _unseen_colours(domain: dict[str, Any], seen: np.ndarray, diff: np.ndarray) -> tuple[int, int]:
+    """(contact pixels whose colour bin is not in ``seen``, contact pixels counted) of one
+    frame's difference; only pixels inside the box of the presses' centres count."""
     where = contact_pixels(diff)
     if "press_centre_box_px" in domain:  # a record without the box (older): the whole frame
         r0, r1, c0, c1 = domain["press_centre_box_px"]
@@ -158,7 +158,6 @@ def _unseen_colours(domain: dict[str, Any], diff: np.ndarray) -> tuple[int, int]
         where &= inside
     if not where.any():
         return 0, 0
-    seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))
     return int((~np.isin(colour_bins(diff, where), seen)).sum()), int(where.sum())
 
 
@@ -190,11 +189,12 @@ def domain_problems(domain: dict[str, Any], frames: Sequence[tuple[str, np.ndarr
     """
     problems = _background_problems(domain, background)
     contrast: list[str] = []
+    seen = _with_neighbours(np.asarray(domain["contact_colour_bins"], np.int64))  # once
     unseen = counted = 0
     shares = []
     for what, image in frames:
         diff = _difference(image, background)
-        u, n = _unseen_colours(domain, diff)
+        u, n = _unseen_colours(domain, seen, diff)
         unseen, counted = unseen + u, counted + n
         if n:
             shares.append(f"{what} {u / n:.0%}")
