@@ -87,6 +87,24 @@ def inner_poses(seed: int, count: int, offset_mm: float = 2.5) -> list[SE2]:
     return poses
 
 
+def edge_lattice_poses(
+    seed: int, count: int, inner_mm: float = 3.0, offset_mm: float = 4.0
+) -> list[SE2]:
+    """``count`` development poses with the opening run off the view along the pixel
+    lattice: half with |Δx|, |Δy| ~ U(inner_mm, offset_mm) mm (a corner), half with one of
+    them so and the other ~ U(−inner_mm, inner_mm) (a side), random signs, and Δθ a multiple
+    of 45° drawn uniformly, drawn from ``seed`` (where a deciding feature lies beyond the
+    view; the grid's offsets are not drawn from)."""
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(count):
+        near = rng.uniform(inner_mm, offset_mm, 2) * rng.choice([-1.0, 1.0], 2)
+        if rng.random() < 0.5:  # a side: one coordinate well inside
+            near[rng.integers(0, 2)] = rng.uniform(-inner_mm, inner_mm)
+        poses.append(SE2(float(near[0]), float(near[1]), float(45 * rng.integers(0, 8))))
+    return poses
+
+
 def grid_subset(count: int) -> list[SE2]:
     """``count`` poses of :func:`paper_grid`: a fixed subset, the same for every seed."""
     grid = paper_grid()
@@ -95,12 +113,14 @@ def grid_subset(count: int) -> list[SE2]:
 
 
 #: Pose sets by name → f(seed, count) → poses. ``grid`` is the paper's (the measuring set);
-#: ``random``, ``edge`` and ``inner`` are the development sets parameters are chosen on.
+#: ``random``, ``edge``, ``inner`` and ``edge-lattice`` are the development sets parameters
+#: are chosen on.
 POSE_SETS: dict[str, Callable[[int, int], list[SE2]]] = {
     "grid": lambda seed, count: grid_subset(count),
     "random": random_poses,
     "edge": edge_poses,
     "inner": inner_poses,
+    "edge-lattice": edge_lattice_poses,
 }
 
 

@@ -34,6 +34,11 @@ def test_development_pose_sets_are_seeded_and_span_the_grid_range():
     inner = np.array([(p.x_mm, p.y_mm, p.theta_deg) for p in POSE_SETS["inner"](86, 64)])
     assert np.abs(inner[:, :2]).max() <= 2.5 and set(inner[:, 2]) == set(range(0, 360, 45))
     assert not {tuple(p) for p in inner} & {(p.x_mm, p.y_mm, p.theta_deg) for p in paper_grid()}
+    lattice = np.array([(p.x_mm, p.y_mm, p.theta_deg) for p in POSE_SETS["edge-lattice"](81, 64)])
+    near = np.abs(lattice[:, :2]) >= 3.0
+    assert near.any(axis=1).all() and near.all(axis=1).any() and not near.all(axis=1).all()
+    assert np.abs(lattice[:, :2]).max() <= 4.0 and set(lattice[:, 2]) == set(range(0, 360, 45))
+    assert not {tuple(p) for p in lattice} & {(p.x_mm, p.y_mm, p.theta_deg) for p in paper_grid()}
 
 
 def test_dataset_cache_hit_gives_identical_noisy_frames(tmp_path, monkeypatch, recipes):

@@ -163,7 +163,8 @@ def test_bench_estimation_on_a_development_pose_set_says_so_and_refuses_unknown_
     bogus = bench(tmp_path, "estimation", "--poses", "1", "--pose-set", "test")
     assert (
         bogus.returncode == 2
-        and "--pose-set must be one of ['grid', 'random', 'edge', 'inner']" in (bogus.stderr)
+        and "--pose-set must be one of ['grid', 'random', 'edge', 'inner', 'edge-lattice']"
+        in (bogus.stderr)
     )
     swept = bench(tmp_path, "estimation", "--sweep", "--pose-set", "random")
     assert swept.returncode == 2 and "--sweep draws its own poses" in swept.stderr

@@ -130,9 +130,10 @@ def bench_estimation(
         "grid",
         help="grid: the paper's; random: Δx, Δy ~ U(−4, 4) mm, Δθ ~ U(0, 360)°; edge: |Δx|, "
         "|Δy| ~ U(3, 4) mm (openings run off the view); inner: Δx, Δy ~ U(−2.5, 2.5) mm, Δθ a "
-        "multiple of 45° (openings in view, lattice-aligned turns). random, edge and inner are "
-        "development sets, drawn from --seed, for choosing parameters (e.g. --pose-set random "
-        "--seed 77 --poses 48)",
+        "multiple of 45° (openings in view, lattice-aligned turns); edge-lattice: one or both "
+        "of |Δx|, |Δy| ~ U(3, 4) mm, Δθ a multiple of 45° (a deciding feature beyond the view). "
+        "random, edge, inner and edge-lattice are development sets, drawn from --seed, for "
+        "choosing parameters (e.g. --pose-set random --seed 77 --poses 48)",
     ),
     method: list[str] = typer.Option(
         list(ESTIMATION_METHODS),

@@ -77,6 +77,12 @@ BASIN_DEG = 20.0
 CUT_BASIN_MM = 2.0
 
 
+#: the turn (deg) an estimate of an opening cut by the view must rule out by measurement,
+#: either way (:meth:`Touch2InsertEstimator._turn_not_pinned`): twice the 5° that issue 15
+#: counts as wrong, so that a turn the touch cannot pin to ±10° is not trusted to 5°
+PINNED_TURN_DEG = 10.0
+
+
 def _same_placement(
     a: SE2, b: SE2, anchor: np.ndarray, symmetry: Symmetry, mm: float = 0.25, deg: float = 5.0
 ) -> bool:
@@ -367,6 +373,40 @@ class Touch2InsertEstimator(Estimator):
         kept within that basin about ``anchor`` (the peg cloud's centre, (2,), mm)."""
         return self._outline_refined(transform, masks, anchor, CUT_BASIN_MM, passes=2)
 
+    def _turned_at_landing(
+        self, winner: SE2, rival: SE2, masks: _TouchMasks, anchor: np.ndarray
+    ) -> SE2:
+        """``winner`` turned as ``rival`` is, about where it lands the peg cloud's centre
+        ``anchor`` (2,), mm, then refined on the outlines within its basin."""
+        landed = winner.apply(anchor[None])[0]
+        about = SE2(float(landed[0]), float(landed[1]))
+        turn = wrap_deg(rival.theta_deg - winner.theta_deg)
+        turned = about @ SE2(0.0, 0.0, turn) @ about.inverse() @ winner
+        return self._outline_refined(turned, masks, anchor)
+
+    def _turn_not_pinned(
+        self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray
+    ) -> tuple[float, float, np.ndarray | None] | None:
+        """For an opening cut by the view: the first turn of ±``PINNED_TURN_DEG`` about where
+        ``transform`` lands the peg cloud's centre that the measurement where the two
+        disagree (:func:`plugins.estimator.discriminate.compare`) does not rule out, with its
+        evidence and where they disagree (hole-touch frame, mm); None when both are ruled out.
+        A cut can leave the feature that pins the turn (a key, a corner) half seen at the
+        view's edge, and the outline fit then turns the part to what is left of it."""
+        anchor = peg_pts.mean(axis=0)
+        landed = transform.apply(anchor[None])[0]
+        about = SE2(float(landed[0]), float(landed[1]))
+        for turn in (PINNED_TURN_DEG, -PINNED_TURN_DEG):
+            turned = about @ SE2(0.0, 0.0, turn) @ about.inverse() @ transform
+            verdict = discriminate.compare(
+                masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
+                masks.hole_mm_per_pixel, transform, turned, peg_pts,
+                ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
+            )  # fmt: skip
+            if not verdict.first_wins:
+                return turn, verdict.evidence, verdict.where_mm
+        return None
+
     def _decide(
         self, best: SE2, rivals: list[SE2], masks: _TouchMasks, peg_pts: np.ndarray
     ) -> discriminate.Decision:
@@ -491,6 +531,13 @@ class Touch2InsertEstimator(Estimator):
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if cut and masks is not None and self.outline_places_cut:
             transform = self._landed_by_outline(transform, masks, anchor)
+        if cut and masks is not None and not ambiguous and not self.recipe.symmetry.round:
+            doubt = self._turn_not_pinned(transform, masks, peg_pts)
+            if doubt is not None:  # what the view left of the opening does not pin the turn
+                ambiguous, rival_turn, evidence, where = True, *doubt
+                if where is not None:
+                    landed = transform.apply(anchor[None])[0]
+                    retouch_at = discriminate.retouch_centre(landed, where, view)
         if transform is not best.transform:
             ratio = self._ratio(transform, grids)
         if self.recipe.symmetry.round:  # a round part has no rotation to estimate
@@ -523,6 +570,10 @@ class Touch2InsertEstimator(Estimator):
         # and a comparison would then measure the offset, not the turn. A rival the fit brings
         # onto the winner was a ripple of ICP, not a rival.
         close = [self._outline_refined(r, masks) for _, r in close_rivals]
+        # a rival's turn is measured at the winner's landing too: ICP may land a forbidden
+        # turn where the opening is weak (near the view's edge) and it then loses on the
+        # landing, not on the turn
+        close += [self._turned_at_landing(transform, r, masks, anchor) for r in close]
         close = [
             r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
         ]
