@@ -1,0 +1,43 @@
+"""An opening cut by the view whose deciding feature is half seen: the estimate is ambiguous
+(the cell re-touches where the feature is, and never inserts on it as it stands), not
+confidently turned. Poses are of the edge-lattice development set (never the benchmark grid);
+the noise seeds are not the development run's, so the verdicts hold beyond one noise draw."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.datasets import POSE_SETS, touch_dataset
+from bench.evaluation import t2i_estimator
+from cell.geometry import pose_error
+from cell.touch_policy import retouch_reason
+
+
+def _estimate(recipe, index: int, seed: int):
+    pose = POSE_SETS["edge-lattice"](81, 48)[index]
+    ds = touch_dataset(recipe, [pose], seed)
+    peg, hole = ds.frames(0)
+    return pose, t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+
+
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous(recipes, seed):
+    recipe = recipes["m12_a"]
+    pose, est = _estimate(recipe, 44, seed)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
+    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
+    assert est.retouch_at_mm is not None
+    why, may_insert = retouch_reason(est, recipe.process)
+    assert why.startswith("ambiguous") and not may_insert
+
+
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
+    recipe = recipes["rj45"]
+    pose, est = _estimate(recipe, 36, seed)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
+    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
+    _, may_insert = retouch_reason(est, recipe.process)
+    assert not may_insert
