@@ -41,3 +41,15 @@ def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(re
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
     _, may_insert = retouch_reason(est, recipe.process)
     assert not may_insert
+
+
+def test_a_turn_about_the_landing_keeps_where_the_part_lands():
+    import numpy as np
+
+    from cell.geometry import SE2
+    from plugins.estimator.touch2insert import turned_about_landing
+
+    start, anchor = SE2(1.5, -2.0, 30.0), np.array([0.4, 0.7])
+    turned = turned_about_landing(start, anchor, 180.0)
+    assert np.allclose(turned.apply(anchor[None]), start.apply(anchor[None]))
+    assert abs(((turned.theta_deg - start.theta_deg) % 360.0) - 180.0) < 1e-9

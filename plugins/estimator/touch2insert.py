@@ -83,6 +83,14 @@ CUT_BASIN_MM = 2.0
 PINNED_TURN_DEG = 10.0
 
 
+def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) -> SE2:
+    """``transform`` followed by a turn of ``turn_deg`` about where it lands ``anchor`` (2,),
+    mm (the peg cloud's centre): the same landing, the part turned in place."""
+    landed = transform.apply(anchor[None])[0]
+    about = SE2(float(landed[0]), float(landed[1]))
+    return about @ SE2(0.0, 0.0, turn_deg) @ about.inverse() @ transform
+
+
 def _same_placement(
     a: SE2, b: SE2, anchor: np.ndarray, symmetry: Symmetry, mm: float = 0.25, deg: float = 5.0
 ) -> bool:
@@ -378,10 +386,7 @@ class Touch2InsertEstimator(Estimator):
     ) -> SE2:
         """``winner`` turned as ``rival`` is, about where it lands the peg cloud's centre
         ``anchor`` (2,), mm, then refined on the outlines within its basin."""
-        landed = winner.apply(anchor[None])[0]
-        about = SE2(float(landed[0]), float(landed[1]))
-        turn = wrap_deg(rival.theta_deg - winner.theta_deg)
-        turned = about @ SE2(0.0, 0.0, turn) @ about.inverse() @ winner
+        turned = turned_about_landing(winner, anchor, wrap_deg(rival.theta_deg - winner.theta_deg))
         return self._outline_refined(turned, masks, anchor)
 
     def _turn_not_pinned(
@@ -394,10 +399,8 @@ class Touch2InsertEstimator(Estimator):
         A cut can leave the feature that pins the turn (a key, a corner) half seen at the
         view's edge, and the outline fit then turns the part to what is left of it."""
         anchor = peg_pts.mean(axis=0)
-        landed = transform.apply(anchor[None])[0]
-        about = SE2(float(landed[0]), float(landed[1]))
         for turn in (PINNED_TURN_DEG, -PINNED_TURN_DEG):
-            turned = about @ SE2(0.0, 0.0, turn) @ about.inverse() @ transform
+            turned = turned_about_landing(transform, anchor, turn)
             verdict = discriminate.compare(
                 masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
                 masks.hole_mm_per_pixel, transform, turned, peg_pts,
