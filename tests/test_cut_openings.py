@@ -5,12 +5,14 @@ the noise seeds are not the development run's, so the verdicts hold beyond one n
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from bench.datasets import POSE_SETS, touch_dataset
 from bench.evaluation import t2i_estimator
-from cell.geometry import pose_error
+from cell.geometry import SE2, pose_error
 from cell.touch_policy import retouch_reason
+from plugins.estimator.touch2insert import turned_about_landing
 
 
 def _estimate(recipe, index: int, seed: int):
@@ -44,12 +46,20 @@ def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(re
 
 
 def test_a_turn_about_the_landing_keeps_where_the_part_lands():
-    import numpy as np
-
-    from cell.geometry import SE2
-    from plugins.estimator.touch2insert import turned_about_landing
-
     start, anchor = SE2(1.5, -2.0, 30.0), np.array([0.4, 0.7])
     turned = turned_about_landing(start, anchor, 180.0)
     assert np.allclose(turned.apply(anchor[None]), start.apply(anchor[None]))
     assert abs(((turned.theta_deg - start.theta_deg) % 360.0) - 180.0) < 1e-9
+
+
+def test_a_cut_opening_pulled_further_than_two_mm_is_still_placed_by_its_outline(recipes):
+    """A development pose (not of the grid, whose offsets are whole millimetres): an HDMI
+    receptacle turned 90° and 4.03 mm off centre runs 4 mm beyond the view; ICP pulls the
+    peg cloud 2.0 mm toward what is left in view."""
+    recipe = recipes["hdmi_a"]
+    pose = SE2(-1.29, 4.03, 90.0)
+    ds = touch_dataset(recipe, [pose], 82)
+    peg, hole = ds.frames(0)
+    est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and trans < 0.3 and rot < 1.0

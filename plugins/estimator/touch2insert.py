@@ -71,9 +71,12 @@ from plugins.sensor.heightmap import pixel_to_mm
 #: basin, and how far (deg) it may turn it (see Touch2InsertEstimator._outline_refined)
 BASIN_MM = 0.5
 BASIN_DEG = 20.0
-#: how far (mm) the outline fit may move the landing of an opening cut by the view: ICP's
-#: filled clouds pull the whole peg cloud toward what is left of a cut opening, by up to half
-#: the cut (1.7 mm on the development poses), the outline inside the view does not
+#: how far (mm) the outline fit may move the landing of an opening cut by the view, at least:
+#: ICP's filled clouds pull the whole peg cloud toward what is left of a cut opening, by up to
+#: half the cut (1.7 mm on the development poses), the outline inside the view does not. A
+#: pull of half the cut leaves ICP's placement reaching beyond the view by as much as it
+#: pulled, so the basin is that overhang where it is more (:func:`cut_basin_mm`; an HDMI
+#: opening turned 90° 4.0–4.1 mm off centre was pulled 2.0 mm, development poses)
 CUT_BASIN_MM = 2.0
 
 
@@ -81,6 +84,19 @@ CUT_BASIN_MM = 2.0
 #: either way (:meth:`Touch2InsertEstimator._turn_not_pinned`): twice the 5° that issue 15
 #: counts as wrong, so that a turn the touch cannot pin to ±10° is not trusted to 5°
 PINNED_TURN_DEG = 10.0
+
+
+def cut_basin_mm(
+    transform: SE2, peg_points: np.ndarray, view_mm: tuple[float, float, float, float]
+) -> float:
+    """How far (mm) the outline fit may move the landing of a cut opening that ``transform``
+    places: ``CUT_BASIN_MM``, or the reach of the placed peg cloud (N, 2), mm, beyond the
+    view ``(xmin, xmax, ymin, ymax)`` plus ``BASIN_MM`` where that is more."""
+    placed = transform.apply(peg_points)
+    xmin, xmax, ymin, ymax = view_mm
+    lo, hi = placed.min(axis=0), placed.max(axis=0)
+    overhang = max(0.0, xmin - lo[0], hi[0] - xmax, ymin - lo[1], hi[1] - ymax)
+    return max(CUT_BASIN_MM, float(overhang) + BASIN_MM)
 
 
 def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) -> SE2:
@@ -373,13 +389,17 @@ class Touch2InsertEstimator(Estimator):
         shift = landed - rot.apply(anchor[None])[0]
         return SE2(float(shift[0]), float(shift[1]), turned.theta_deg)
 
-    def _landed_by_outline(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
+    def _landed_by_outline(
+        self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray, view
+    ) -> SE2:
         """The estimate of an opening cut by the view, placed by the outlines alone (turn and
         landing): only the outline inside the view counts there, while ICP's filled clouds
         pull the peg cloud toward the part of the opening left in view. Two passes (the first
-        starts up to ``CUT_BASIN_MM`` off, with most of the outline beyond the fit's reach),
-        kept within that basin about ``anchor`` (the peg cloud's centre, (2,), mm)."""
-        return self._outline_refined(transform, masks, anchor, CUT_BASIN_MM, passes=2)
+        starts up to :func:`cut_basin_mm` off, with most of the outline beyond the fit's
+        reach), kept within that basin about the peg cloud's centre."""
+        basin = cut_basin_mm(transform, peg_pts, view)
+        anchor = peg_pts.mean(axis=0)
+        return self._outline_refined(transform, masks, anchor, basin, passes=2)
 
     def _turned_at_landing(
         self, winner: SE2, rival: SE2, masks: _TouchMasks, anchor: np.ndarray
@@ -533,7 +553,7 @@ class Touch2InsertEstimator(Estimator):
             transform, ambiguous, evidence, rival_turn, retouch_at = settled
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if cut and masks is not None and self.outline_places_cut:
-            transform = self._landed_by_outline(transform, masks, anchor)
+            transform = self._landed_by_outline(transform, masks, peg_pts, view)
         if cut and masks is not None and not ambiguous and not self.recipe.symmetry.round:
             doubt = self._turn_not_pinned(transform, masks, peg_pts)
             if doubt is not None:  # what the view left of the opening does not pin the turn
