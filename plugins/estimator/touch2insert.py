@@ -23,7 +23,9 @@ turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the mea
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
 estimate's largest errors are there); such an estimate of an opening wide enough for the
 outline model (:func:`boundary_fit.mostly_wide`) is placed by the outlines inside the view
-alone, since ICP's filled clouds pull the peg toward what is left of the opening.
+alone, since ICP's filled clouds pull the peg toward what is left of the opening; and it
+is ambiguous unless measurement rules out a turn of ``PINNED_TURN_DEG`` either way (a key
+or corner half seen at the view's edge leaves the turn unpinned).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
@@ -512,8 +514,10 @@ class Touch2InsertEstimator(Estimator):
         cloud reaches the edge of the hole map's view (``opening_cut_by_view``). With both
         scales, a rival that the part's symmetry does not allow and that scores within
         ``measure_margin`` is decided by measurement where the two disagree
-        (:mod:`plugins.estimator.discriminate`); undecided, the estimate is ambiguous and
-        names where a re-touch would see the difference (``retouch_at_mm``).
+        (:mod:`plugins.estimator.discriminate`), at its own landing and at the winner's;
+        undecided, the estimate is ambiguous and names where a re-touch would see the
+        difference (``retouch_at_mm``). An estimate of a cut opening is ambiguous too unless
+        the same measurement rules out a turn of ``PINNED_TURN_DEG`` either way.
         """
         proc = self.recipe.process
         _require_points(peg_pts, hole_pts)
