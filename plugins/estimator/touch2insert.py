@@ -23,9 +23,10 @@ turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the mea
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
 estimate's largest errors are there); such an estimate of an opening wide enough for the
 outline model (:func:`boundary_fit.mostly_wide`) is placed by the outlines inside the view
-alone, since ICP's filled clouds pull the peg toward what is left of the opening; and it
-is ambiguous unless measurement rules out a turn of ``PINNED_TURN_DEG`` either way (a key
-or corner half seen at the view's edge leaves the turn unpinned).
+alone, since ICP's filled clouds pull the peg toward what is left of the opening; and, for
+a part whose rotation rests on one small feature, it is ambiguous unless measurement rules
+out a turn of ``PINNED_TURN_DEG`` either way (a key half seen at the view's edge leaves the
+turn unpinned).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
@@ -83,8 +84,12 @@ CUT_BASIN_MM = 2.0
 
 
 #: the turn (deg) an estimate of an opening cut by the view must rule out by measurement,
-#: either way (:meth:`Touch2InsertEstimator._turn_not_pinned`): twice the 5° that issue 15
-#: counts as wrong, so that a turn the touch cannot pin to ±10° is not trusted to 5°
+#: either way, for a part whose rotation rests on one small feature (the recipe's
+#: ``reversal_touch``; :meth:`Touch2InsertEstimator._turn_not_pinned`): twice the 5° that
+#: issue 15 counts as wrong, so that a turn the touch cannot pin to ±10° is not trusted to
+#: 5°. Elsewhere the whole outline pins the turn; the measurement, made for features, does
+#: not resolve a 10° turn of a small hexagon or square (every cut hex_bit and square_drive
+#: estimate of the development poses, random seed 77, would have been refused)
 PINNED_TURN_DEG = 10.0
 
 
@@ -516,8 +521,9 @@ class Touch2InsertEstimator(Estimator):
         ``measure_margin`` is decided by measurement where the two disagree
         (:mod:`plugins.estimator.discriminate`), at its own landing and at the winner's;
         undecided, the estimate is ambiguous and names where a re-touch would see the
-        difference (``retouch_at_mm``). An estimate of a cut opening is ambiguous too unless
-        the same measurement rules out a turn of ``PINNED_TURN_DEG`` either way.
+        difference (``retouch_at_mm``). An estimate of a cut opening of a part whose rotation
+        rests on one small feature is ambiguous too unless the same measurement rules out a
+        turn of ``PINNED_TURN_DEG`` either way.
         """
         proc = self.recipe.process
         _require_points(peg_pts, hole_pts)
@@ -558,7 +564,7 @@ class Touch2InsertEstimator(Estimator):
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if cut and masks is not None and self.outline_places_cut:
             transform = self._landed_by_outline(transform, masks, peg_pts, view)
-        if cut and masks is not None and not ambiguous and not self.recipe.symmetry.round:
+        if cut and masks is not None and not ambiguous and self.recipe.reversal_touch:
             doubt = self._turn_not_pinned(transform, masks, peg_pts)
             if doubt is not None:  # what the view left of the opening does not pin the turn
                 ambiguous, rival_turn, evidence, where = True, *doubt
