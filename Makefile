@@ -51,6 +51,8 @@ DEV_METHODS := --model cnn --method touch2insert --method touch2insert+retouch -
 dev-benchmarks: $(STAMP)
 	$(BIN)/cell bench estimation --pose-set random --seed 77 --poses 48 $(DEV_METHODS)
 	$(BIN)/cell bench estimation --pose-set edge --seed 78 --poses 24 $(DEV_METHODS)
+	$(BIN)/cell bench estimation --pose-set edge-lattice --seed 81 --poses 48 --connector hdmi_a \
+		--connector m12_a --connector rj45 --connector usb_b --model cnn --method touch2insert
 
 # The operator's page in each main state, for the README (headless Chromium, a minute).
 screenshots: $(STAMP)
