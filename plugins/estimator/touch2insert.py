@@ -106,6 +106,11 @@ def cut_basin_mm(
     return max(CUT_BASIN_MM, float(overhang) + BASIN_MM)
 
 
+def _turn_from(a: SE2, b: SE2 | None) -> float | None:
+    """How far (deg, wrapped) ``b`` is turned from ``a``; None without ``b``."""
+    return None if b is None else wrap_deg(b.theta_deg - a.theta_deg)
+
+
 def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) -> SE2:
     """``transform`` followed by a turn of ``turn_deg`` about where it lands ``anchor`` (2,),
     mm (the peg cloud's centre): the same landing, the part turned in place."""
@@ -416,6 +421,28 @@ class Touch2InsertEstimator(Estimator):
         turned = turned_about_landing(winner, anchor, wrap_deg(rival.theta_deg - winner.theta_deg))
         return self._outline_refined(turned, masks, anchor)
 
+    def _settled_cut(
+        self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray, view, ambiguous: bool
+    ):
+        """The estimate of an opening cut by the view: placed by its outline where the opening
+        is wide enough (:meth:`_landed_by_outline`), and, for a part whose rotation rests on
+        one small feature and an estimate not already ambiguous, the doubt about its turn
+        (:meth:`_turn_not_pinned`) as (rival turn deg, evidence, re-touch centre mm or None),
+        or None. Returns (transform, doubt)."""
+        if self.outline_places_cut:
+            transform = self._landed_by_outline(transform, masks, peg_pts, view)
+        if ambiguous or not self.recipe.reversal_touch:
+            return transform, None
+        doubt = self._turn_not_pinned(transform, masks, peg_pts)
+        if doubt is None:
+            return transform, None
+        turn, evidence, where = doubt
+        retouch_at = None
+        if where is not None:
+            landed = transform.apply(peg_pts.mean(axis=0)[None])[0]
+            retouch_at = discriminate.retouch_centre(landed, where, view)
+        return transform, (turn, evidence, retouch_at)
+
     def _turn_not_pinned(
         self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray
     ) -> tuple[float, float, np.ndarray | None] | None:
@@ -551,9 +578,7 @@ class Touch2InsertEstimator(Estimator):
         view = None
         if hole_mm_per_pixel is not None:
             view = filtering.view_bounds_mm(hole_h.shape, hole_mm_per_pixel)
-        rival_turn = None
-        if rival.transform is not None:
-            rival_turn = wrap_deg(rival.transform.theta_deg - transform.theta_deg)
+        rival_turn = _turn_from(transform, rival.transform)
         evidence = retouch_at = masks = None
         if peg_mm_per_pixel and hole_mm_per_pixel:
             masks = self._masks(peg_h, peg_mm_per_pixel, hole_h, hole_mm_per_pixel, grids)
@@ -562,15 +587,10 @@ class Touch2InsertEstimator(Estimator):
             settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
             transform, ambiguous, evidence, rival_turn, retouch_at = settled
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
-        if cut and masks is not None and self.outline_places_cut:
-            transform = self._landed_by_outline(transform, masks, peg_pts, view)
-        if cut and masks is not None and not ambiguous and self.recipe.reversal_touch:
-            doubt = self._turn_not_pinned(transform, masks, peg_pts)
+        if cut and masks is not None:
+            transform, doubt = self._settled_cut(transform, masks, peg_pts, view, ambiguous)
             if doubt is not None:  # what the view left of the opening does not pin the turn
-                ambiguous, rival_turn, evidence, where = True, *doubt
-                if where is not None:
-                    landed = transform.apply(anchor[None])[0]
-                    retouch_at = discriminate.retouch_centre(landed, where, view)
+                ambiguous, rival_turn, evidence, retouch_at = True, *doubt
         if transform is not best.transform:
             ratio = self._ratio(transform, grids)
         if self.recipe.symmetry.round:  # a round part has no rotation to estimate
