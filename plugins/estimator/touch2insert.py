@@ -418,7 +418,7 @@ class Touch2InsertEstimator(Estimator):
     ) -> SE2:
         """``winner`` turned as ``rival`` is, about where it lands the peg cloud's centre
         ``anchor`` (2,), mm, then refined on the outlines within its basin."""
-        turned = turned_about_landing(winner, anchor, wrap_deg(rival.theta_deg - winner.theta_deg))
+        turned = turned_about_landing(winner, anchor, _turn_from(winner, rival))
         return self._outline_refined(turned, masks, anchor)
 
     def _settled_cut(
@@ -455,14 +455,20 @@ class Touch2InsertEstimator(Estimator):
         anchor = peg_pts.mean(axis=0)
         for turn in (PINNED_TURN_DEG, -PINNED_TURN_DEG):
             turned = turned_about_landing(transform, anchor, turn)
-            verdict = discriminate.compare(
-                masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
-                masks.hole_mm_per_pixel, transform, turned, peg_pts,
-                ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
-            )  # fmt: skip
+            verdict = self._measure(transform, turned, masks, peg_pts)
             if not verdict.first_wins:
                 return turn, verdict.evidence, verdict.where_mm
         return None
+
+    def _measure(
+        self, a: SE2, b: SE2, masks: _TouchMasks, peg_pts: np.ndarray
+    ) -> discriminate.Verdict:
+        """The hole touch measured where placements ``a`` and ``b`` disagree
+        (:func:`plugins.estimator.discriminate.compare`, clear of the hole's lead-in)."""
+        return discriminate.compare(
+            masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill, masks.hole_mm_per_pixel,
+            a, b, peg_pts, ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
+        )  # fmt: skip
 
     def _decide(
         self, best: SE2, rivals: list[SE2], masks: _TouchMasks, peg_pts: np.ndarray
@@ -473,10 +479,7 @@ class Touch2InsertEstimator(Estimator):
         return discriminate.tournament(
             best,
             rivals,
-            lambda a, b: discriminate.compare(
-                masks.peg_mask, masks.peg_mm_per_pixel, masks.hole_fill,
-                masks.hole_mm_per_pixel, a, b, peg_pts, ramp_mm=0.5 * self.recipe.hole.chamfer_mm,
-            ),
+            lambda a, b: self._measure(a, b, masks, peg_pts),
             same=lambda a, b: _same_placement(a, b, anchor, self.recipe.symmetry),
         )  # fmt: skip
 
