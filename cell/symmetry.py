@@ -17,6 +17,7 @@ from functools import reduce
 
 import numpy as np
 import shapely
+import shapely.affinity
 from shapely.geometry.base import BaseGeometry
 
 #: the highest finite order looked for (a 24-fold part is a 15° gear; finer is "round")
@@ -26,6 +27,12 @@ MAX_ORDER = 24
 _ROUND_PROBES_DEG = (7.3, 31.7, 77.9, 143.3)
 #: the tolerance never drops below the polygon approximation of arcs (mm)
 MIN_TOLERANCE_MM = 0.004
+#: a near twin is looked for among the multiples of 360/m for these m (half, third, quarter
+#: and sixth turns: the near symmetries of connector outlines)
+NEAR_TWIN_ORDERS = (2, 3, 4, 6)
+#: a turn within this (deg) of one the part allows is that turn, not a near twin (the twin
+#: test's tolerance)
+TWIN_DEG = 5.0
 
 
 @dataclass(frozen=True)
@@ -134,3 +141,35 @@ def tolerance_for_clearance(clearance_mm: float) -> float:
     if not math.isfinite(clearance_mm):
         return MIN_TOLERANCE_MM
     return max(MIN_TOLERANCE_MM, 0.5 * clearance_mm)
+
+
+def overlap_deficit(shape: BaseGeometry, angle_deg: float) -> float:
+    """The fraction of ``shape``'s area that a turn of ``angle_deg`` about the origin moves
+    off itself (0: the turn maps it onto itself): what a placement turned by ``angle_deg``
+    from the true one loses of a perfect registration's inlier ratio."""
+    turned = shapely.affinity.rotate(shape, angle_deg, origin=(0.0, 0.0))
+    return float(1.0 - shape.intersection(turned).area / shape.area)
+
+
+def near_twin_turns(
+    shapes: list[BaseGeometry], symmetry: Symmetry, max_deficit: float
+) -> tuple[float, ...]:
+    """The turns (deg, in (−180, 180]) under which the part nearly repeats but that its
+    ``symmetry`` does not allow: multiples of 360/m (m in ``NEAR_TWIN_ORDERS``) more than
+    ``TWIN_DEG`` from an allowed turn, under which every one of ``shapes`` (the outlines a
+    touch sees) keeps all but ``max_deficit`` of its area (:func:`overlap_deficit`). The
+    half turn of an RJ45 (its latch notch), of an HDMI or USB-B (chamfered corners) is one;
+    a round part has none."""
+    if symmetry.round:
+        return ()
+    turns = set()
+    for m in NEAR_TWIN_ORDERS:
+        for k in range(1, m):
+            wrapped = (k * 360.0 / m + 180.0) % 360.0 - 180.0
+            turns.add(round(180.0 if wrapped == -180.0 else wrapped, 6))
+    return tuple(
+        t
+        for t in sorted(turns)
+        if symmetry.residual_deg(t) > TWIN_DEG
+        and all(overlap_deficit(shape, t) <= max_deficit for shape in shapes)
+    )

@@ -45,6 +45,23 @@ def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(re
     assert not may_insert
 
 
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes, seed):
+    """A development pose (not of the grid): an RJ45 jack turned 90°, its opening running
+    off the view's bottom edge, with the latch notch the gel does not fill. ICP's best
+    placement is the forbidden half turn and its true pose scores 0.15–0.17 below."""
+    recipe = recipes["rj45"]
+    pose = SE2(-0.92, -0.99, 90.0)
+    ds = touch_dataset(recipe, [pose], seed)
+    peg, hole = ds.frames(0)
+    est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
+    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
+    _, may_insert = retouch_reason(est, recipe.process)
+    assert not may_insert
+
+
 def test_a_turn_about_the_landing_keeps_where_the_part_lands():
     start, anchor = SE2(1.5, -2.0, 30.0), np.array([0.4, 0.7])
     turned = turned_about_landing(start, anchor, 180.0)

@@ -9,7 +9,13 @@ import pytest
 from cell import geometry
 from cell.errors import RecipeError
 from cell.recipe import load_recipe
-from cell.symmetry import Symmetry, symmetry_of, tolerance_for_clearance
+from cell.symmetry import (
+    Symmetry,
+    near_twin_turns,
+    overlap_deficit,
+    symmetry_of,
+    tolerance_for_clearance,
+)
 
 
 def test_each_shipped_connector_has_the_symmetry_of_its_drawing(recipes):
@@ -49,6 +55,23 @@ def test_an_asymmetry_smaller_than_half_the_clearance_is_no_asymmetry():
     )
     assert symmetry_of([nick], tolerance_for_clearance(0.1)).order == 2
     assert symmetry_of([nick], tolerance_for_clearance(0.01)).order == 1
+
+
+def test_a_near_twin_is_a_turn_the_drawing_nearly_repeats_under_but_does_not_allow():
+    slot = geometry.rectangle(6.0, 2.0)
+    tabbed = slot.union(geometry.place(geometry.rectangle(1.0, 0.4), (0.0, 1.1), 0.0))
+    assert overlap_deficit(slot, 180.0) == pytest.approx(0.0, abs=1e-9)
+    assert overlap_deficit(tabbed, 180.0) == pytest.approx(
+        0.3 / 12.3, rel=1e-6
+    )  # 0.3 mm of it sticks out
+    assert near_twin_turns([tabbed], Symmetry(1), 0.1) == (180.0,)
+    assert near_twin_turns([tabbed], Symmetry(1), 0.01) == ()  # the tab is too big a change
+    assert near_twin_turns([slot], Symmetry(2), 0.1) == ()  # a turn it allows is a twin
+    square = geometry.rectangle(4.0, 4.0).union(
+        geometry.place(geometry.rectangle(0.5, 0.2), (0.0, 2.05), 0.0)
+    )
+    assert near_twin_turns([square], Symmetry(1), 0.1) == (-90.0, 90.0, 180.0)
+    assert near_twin_turns([geometry.circle(3.0)], Symmetry(0), 0.1) == ()
 
 
 def test_symmetry_residual_and_recipe_values():

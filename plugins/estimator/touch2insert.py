@@ -54,7 +54,7 @@ from cell.contracts import Estimate, Estimator, PluginContext, TactileFrame
 from cell.errors import EstimationError
 from cell.geometry import SE2, wrap_deg
 from cell.params import parse_params
-from cell.symmetry import Symmetry
+from cell.symmetry import Symmetry, near_twin_turns
 from plugins.estimator import boundary_fit, discriminate, filtering
 from plugins.estimator.domain_gate import domain_problems, model_domain
 from plugins.estimator.gradient_models import WEIGHTS_DIR, load_model
@@ -168,6 +168,11 @@ class _TouchMasks:
         """The opening's signed distance field (built once, on first use)."""
         return boundary_fit.DistanceField.of(self.opening, self.hole_mm_per_pixel)
 
+    @cached_property
+    def peg_field(self) -> boundary_fit.DistanceField:
+        """The peg mask's signed distance field (built once, on first use)."""
+        return boundary_fit.DistanceField.of(self.peg_mask, self.peg_mm_per_pixel)
+
 
 class Touch2InsertEstimator(Estimator):
     """Reconstruct, filter, register."""
@@ -221,6 +226,12 @@ class Touch2InsertEstimator(Estimator):
         opening = self.recipe.hole.opening_polygon()
         #: an opening cut by the view is placed by its outline (one wide enough for it)
         self.outline_places_cut = boundary_fit.mostly_wide(opening)
+        #: turns (deg) under which the drawing nearly repeats, though the part's symmetry
+        #: does not allow them: one would score within ``measure_margin`` of the true pose on
+        #: a perfect touch, so each is measured at the winner's landing, always
+        self.near_twins = near_twin_turns(
+            [peg_outline, opening], self.recipe.symmetry, self.measure_margin
+        )
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
@@ -414,12 +425,32 @@ class Touch2InsertEstimator(Estimator):
         return self._outline_refined(transform, masks, anchor, basin, passes=2)
 
     def _turned_at_landing(
-        self, winner: SE2, rival: SE2, masks: _TouchMasks, anchor: np.ndarray
+        self, winner: SE2, turn_deg: float, masks: _TouchMasks, anchor: np.ndarray
     ) -> SE2:
-        """``winner`` turned as ``rival`` is, about where it lands the peg cloud's centre
+        """``winner`` turned by ``turn_deg`` about where it lands the peg cloud's centre
         ``anchor`` (2,), mm, then refined on the outlines within its basin."""
-        turned = turned_about_landing(winner, anchor, _turn_from(winner, rival))
+        turned = turned_about_landing(winner, anchor, turn_deg)
         return self._outline_refined(turned, masks, anchor)
+
+    def _near_twin_of(
+        self, winner: SE2, turn_deg: float, masks: _TouchMasks, anchor: np.ndarray
+    ) -> SE2:
+        """``winner``'s near twin turned by ``turn_deg``: the winner composed with the turn
+        that maps the peg touch's outline nearly onto itself (fitted on the peg touch, which
+        sees the whole peg, from a turn about the peg cloud's centre ``anchor`` (2,), mm), then
+        refined on the outlines within its basin. The turn is about the part's own centre of
+        near symmetry, not about the cloud's centre, which a latch or a key moves off it (an
+        RJ45's half turn about its cloud's centre lands 0.5–1 mm off, development poses). It
+        is not refined again: the two then differ only where the drawing does not repeat,
+        which is where the measurement looks (an outline fit of a cut opening may slide the
+        twin along the cut, and the comparison would measure the slide)."""
+        start = turned_about_landing(SE2(0.0, 0.0, 0.0), anchor, turn_deg)
+        fit = boundary_fit.fit_outline(masks.peg_outline, masks.peg_field, start)
+        found = np.isfinite(fit.rms_mm) and in_basin(
+            fit.transform, start, anchor, self.recipe.symmetry, CUT_BASIN_MM
+        )
+        self_twin = fit.transform if found else start
+        return winner @ self_twin
 
     def _settled_cut(
         self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray, view, ambiguous: bool
@@ -586,9 +617,12 @@ class Touch2InsertEstimator(Estimator):
         if peg_mm_per_pixel and hole_mm_per_pixel:
             masks = self._masks(peg_h, peg_mm_per_pixel, hole_h, hole_mm_per_pixel, grids)
             transform = self._turned_by_outline(transform, masks, anchor)
-        if rival.close and masks is not None:
+        if (rival.close or self.near_twins) and masks is not None:
             settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
-            transform, ambiguous, evidence, rival_turn, retouch_at = settled
+            transform, undecided, evidence, turn, retouch_at = settled
+            ambiguous = undecided if rival.close else ambiguous or undecided
+            if rival.close or turn is not None:  # else ICP's rival, beyond the margin
+                rival_turn = turn
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if cut and masks is not None:
             transform, doubt = self._settled_cut(transform, masks, peg_pts, view, ambiguous)
@@ -616,24 +650,40 @@ class Touch2InsertEstimator(Estimator):
             opening_cut_by_view=bool(cut),
         )
 
-    def _settle_close_rivals(self, transform: SE2, close_rivals, masks, peg_pts, view):
-        """Decide between the winner and the rivals that scored within the ambiguity margin
-        by measurement where they disagree; returns (transform, ambiguous, evidence,
-        rival_turn_deg, retouch_at_mm)."""
-        anchor = peg_pts.mean(axis=0)
+    def _contenders(
+        self, transform: SE2, measured: SE2, close_rivals, masks, anchor
+    ) -> tuple[list, list]:
+        """The placements the winner ``transform`` is measured against: each close rival at
+        its own best landing and turned as it is at the winner's, and each near twin of the
+        winner as measured (``measured``), less those that place the part as the winner does.
+        Returns (contenders, the ones that are ICP's rivals at their own landing)."""
         # each placement is measured at its own best landing (the outline fit's): ICP's can
         # be off by half a millimetre when part of the opening is weak near the view's edge,
         # and a comparison would then measure the offset, not the turn. A rival the fit brings
         # onto the winner was a ripple of ICP, not a rival.
-        close = [self._outline_refined(r, masks) for _, r in close_rivals]
+        own = [self._outline_refined(r, masks) for _, r in close_rivals]
         # a rival's turn is measured at the winner's landing too: ICP may land a forbidden
         # turn where the opening is weak (near the view's edge) and it then loses on the
-        # landing, not on the turn
-        close += [self._turned_at_landing(transform, r, masks, anchor) for r in close]
-        close = [
-            r for r in close if not _same_placement(r, transform, anchor, self.recipe.symmetry)
+        # landing, not on the turn. A near twin is measured there whatever ICP scored it:
+        # ICP can land it so badly that it scores beyond the margin (an RJ45 turned half round
+        # at the view's edge, 0.175 below the winner, development poses)
+        landed = [
+            self._turned_at_landing(transform, _turn_from(transform, r), masks, anchor) for r in own
         ]
+        landed += [self._near_twin_of(measured, t, masks, anchor) for t in self.near_twins]
+
+        def differs(r: SE2) -> bool:
+            return not _same_placement(r, transform, anchor, self.recipe.symmetry)
+
+        return [r for r in own + landed if differs(r)], [r for r in own if differs(r)]
+
+    def _settle_close_rivals(self, transform: SE2, close_rivals, masks, peg_pts, view):
+        """Decide between the winner and the rivals that scored within the ambiguity margin,
+        and the part's near twins, by measurement where they disagree; returns (transform,
+        undecided, evidence, rival_turn_deg or None, retouch_at_mm)."""
+        anchor = peg_pts.mean(axis=0)
         measured = self._outline_refined(transform, masks)
+        close, own = self._contenders(transform, measured, close_rivals, masks, anchor)
         decision = self._decide(measured, close, masks, peg_pts)
         kept = decision.winner is measured  # the winner keeps ICP's landing and the fit's turn
         loser = transform if not kept else None
@@ -647,7 +697,7 @@ class Touch2InsertEstimator(Estimator):
                 )
         elif loser is not None:  # the measurement turned the estimate: name what it left
             rival_turn = wrap_deg(loser.theta_deg - winner.theta_deg)
-        elif close:
-            rival_turn = wrap_deg(close[0].theta_deg - winner.theta_deg)
+        elif own:
+            rival_turn = wrap_deg(own[0].theta_deg - winner.theta_deg)
         undecided = decision.undecided is not None
         return winner, undecided, decision.evidence, rival_turn, retouch_at
