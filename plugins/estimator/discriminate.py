@@ -100,15 +100,21 @@ def _depth_px(mask: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
 
-def disagreement_mm(peg_points: np.ndarray, a: SE2, b: SE2, apart_mm: float) -> np.ndarray | None:
-    """Centroid (2,), hole-touch frame mm, of the peg points that the two hypotheses place
-    more than ``apart_mm`` from any point of the other placement; None if there are none."""
+def disagreement_points(peg_points: np.ndarray, a: SE2, b: SE2, apart_mm: float) -> np.ndarray:
+    """The peg points (M, 2), hole-touch frame mm, that either hypothesis places more than
+    ``apart_mm`` from any point of the other placement: where the two disagree."""
     from scipy.spatial import cKDTree
 
     pa, pb = a.apply(peg_points), b.apply(peg_points)
     da, _ = cKDTree(pb).query(pa, distance_upper_bound=apart_mm)
     db, _ = cKDTree(pa).query(pb, distance_upper_bound=apart_mm)
-    apart = np.concatenate([pa[~np.isfinite(da)], pb[~np.isfinite(db)]])
+    return np.concatenate([pa[~np.isfinite(da)], pb[~np.isfinite(db)]])
+
+
+def disagreement_mm(peg_points: np.ndarray, a: SE2, b: SE2, apart_mm: float) -> np.ndarray | None:
+    """Centroid (2,), hole-touch frame mm, of :func:`disagreement_points`; None if there are
+    none."""
+    apart = disagreement_points(peg_points, a, b, apart_mm)
     return apart.mean(axis=0) if len(apart) else None
 
 

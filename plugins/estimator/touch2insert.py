@@ -464,7 +464,7 @@ class Touch2InsertEstimator(Estimator):
             transform = self._landed_by_outline(transform, masks, peg_pts, view)
         if ambiguous or not self.recipe.reversal_touch:
             return transform, None
-        doubt = self._turn_not_pinned(transform, masks, peg_pts)
+        doubt = self._turn_not_pinned(transform, masks, peg_pts, view)
         if doubt is None:
             return transform, None
         turn, evidence, where = doubt
@@ -475,17 +475,25 @@ class Touch2InsertEstimator(Estimator):
         return transform, (turn, evidence, retouch_at)
 
     def _turn_not_pinned(
-        self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray
-    ) -> tuple[float, float, np.ndarray | None] | None:
+        self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray, view
+    ) -> tuple[float, float | None, np.ndarray | None] | None:
         """For an opening cut by the view: the first turn of ±``PINNED_TURN_DEG`` about where
-        ``transform`` lands the peg cloud's centre that the measurement where the two
-        disagree (:func:`plugins.estimator.discriminate.compare`) does not rule out, with its
-        evidence and where they disagree (hole-touch frame, mm); None when both are ruled out.
-        A cut can leave the feature that pins the turn (a key, a corner) half seen at the
-        view's edge, and the outline fit then turns the part to what is left of it."""
+        ``transform`` lands the peg cloud's centre that is not ruled out, with the evidence
+        (None: not measured) and where the two disagree (hole-touch frame, mm); None when
+        both are ruled out. A turn is ruled out by the measurement where the two disagree
+        (:func:`plugins.estimator.discriminate.compare`), and only if all of that lies in the
+        view the measurement reads (``view`` (xmin, xmax, ymin, ymax), mm, less
+        ``discriminate.VIEW_INSET_MM``): a cut can leave the feature that pins the turn (a
+        key) half seen at the view's edge, the outline fit then turns the part to what is
+        left of it, and the half left in view reads as the turn's (an M12 5.7° off, its key
+        0.2 mm over the inset, development poses)."""
         anchor = peg_pts.mean(axis=0)
+        apart_mm = 2.0 * discriminate.MARGIN_PX * masks.hole_mm_per_pixel
         for turn in (PINNED_TURN_DEG, -PINNED_TURN_DEG):
             turned = turned_about_landing(transform, anchor, turn)
+            apart = discriminate.disagreement_points(peg_pts, transform, turned, apart_mm)
+            if filtering.reaches_view_border(apart, view, discriminate.VIEW_INSET_MM):
+                return turn, None, apart.mean(axis=0)
             verdict = self._measure(transform, turned, masks, peg_pts)
             if not verdict.first_wins:
                 return turn, verdict.evidence, verdict.where_mm
