@@ -12,21 +12,23 @@
 
 4. Decide (beyond the paper): twins are judged by the part's symmetry, computed from its
    drawing; the winner and every rival within ``measure_margin`` are refined on the
-   outlines (:mod:`plugins.estimator.boundary_fit`), and a rival left standing is ruled out
-   by measuring the hole touch where the two disagree
-   (:mod:`plugins.estimator.discriminate`), or the estimate is ambiguous.
+   outlines (:mod:`plugins.estimator.boundary_fit`), and a rival left standing, or a near
+   twin of the winner (a turn under which the drawing nearly repeats,
+   :func:`cell.symmetry.near_twin_turns`, whatever ICP scored it), is ruled out by
+   measuring the hole touch where the two disagree (:mod:`plugins.estimator.discriminate`),
+   or the estimate is ambiguous.
 
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
-that is not a twin; ``ambiguous`` flags a rival within ``measure_margin`` that the
-measurement could not decide (``rival_turn_deg`` then says by how much the estimate could be
+that is not a twin; ``ambiguous`` flags a rival within ``measure_margin`` or a near twin that
+the measurement could not decide (``rival_turn_deg`` then says by how much the estimate could be
 turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the measurement).
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
 estimate's largest errors are there); such an estimate of an opening wide enough for the
 outline model (:func:`boundary_fit.mostly_wide`) is placed by the outlines inside the view
 alone, since ICP's filled clouds pull the peg toward what is left of the opening; and, for
 a part whose rotation rests on one small feature, it is ambiguous unless measurement rules
-out a turn of ``PINNED_TURN_DEG`` either way (a key half seen at the view's edge leaves the
-turn unpinned).
+out a turn of ``PINNED_TURN_DEG`` either way, all of whose disagreement lies in the view
+(a key half seen at the view's edge leaves the turn unpinned).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
