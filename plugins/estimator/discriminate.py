@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import shapely.affinity
+from shapely.geometry.base import BaseGeometry
 
 from cell.geometry import SE2
 
@@ -170,6 +172,28 @@ def compare(
     else:
         evidence = 1.0 - 2.0 * fill_b
     return Verdict(float(evidence), (n_a, n_b), where)
+
+
+def turn_measurable(
+    shape: BaseGeometry,
+    turn_deg: float,
+    mm_per_pixel: float,
+    ramp_mm: float = 0.0,
+    margin_px: float = MARGIN_PX,
+) -> bool:
+    """Whether :func:`compare` could decide between a drawing's cross-section ``shape`` (mm)
+    and the same turned by ``turn_deg`` about its origin, on a hole touch of
+    ``mm_per_pixel`` with the whole disagreement in view: whether what one covers and the
+    other leaves empty, kept ``margin_px`` inside its own outline and ``margin_px`` plus
+    ``ramp_mm`` away from the other's, holds the pixels a decision rests on. A hexagon turned
+    30° differs only in corners too thin for that; an RJ45's latch turned half round does
+    not."""
+    turned = shapely.affinity.rotate(shape, turn_deg, origin=(0.0, 0.0))
+    inside, apart = margin_px * mm_per_pixel, margin_px * mm_per_pixel + ramp_mm
+    pixel = mm_per_pixel**2
+    n_a = shape.buffer(-inside).difference(turned.buffer(apart)).area / pixel
+    n_b = turned.buffer(-inside).difference(shape.buffer(apart)).area / pixel
+    return min(n_a, n_b) >= MIN_PIXELS or max(n_a, n_b) >= MIN_PIXELS_ONE_SIDED
 
 
 @dataclass(frozen=True)

@@ -234,6 +234,7 @@ class Touch2InsertEstimator(Estimator):
         self.near_twins = near_twin_turns(
             [peg_outline, opening], self.recipe.symmetry, self.measure_margin
         )
+        self._twins_by_scale: dict[float, tuple[float, ...]] = {}
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
@@ -434,6 +435,19 @@ class Touch2InsertEstimator(Estimator):
         turned = turned_about_landing(winner, anchor, turn_deg)
         return self._outline_refined(turned, masks, anchor)
 
+    def _measurable_twins(self, mm_per_pixel: float) -> tuple[float, ...]:
+        """The near twins (deg) that the measurement could tell from the part on a hole touch
+        of ``mm_per_pixel`` (:func:`discriminate.turn_measurable`); the others, a hexagon's
+        30° turn, differ too thinly for it and are left to ICP's margin (cached by scale)."""
+        if mm_per_pixel not in self._twins_by_scale:
+            peg, ramp = self.recipe.peg.outline_polygon(), 0.5 * self.recipe.hole.chamfer_mm
+            self._twins_by_scale[mm_per_pixel] = tuple(
+                t
+                for t in self.near_twins
+                if discriminate.turn_measurable(peg, t, mm_per_pixel, ramp)
+            )
+        return self._twins_by_scale[mm_per_pixel]
+
     def _near_twin_of(
         self, winner: SE2, turn_deg: float, masks: _TouchMasks, anchor: np.ndarray
     ) -> SE2:
@@ -590,33 +604,17 @@ class Touch2InsertEstimator(Estimator):
         cloud reaches the edge of the hole map's view (``opening_cut_by_view``). With both
         scales, a rival that the part's symmetry does not allow and that scores within
         ``measure_margin`` is decided by measurement where the two disagree
-        (:mod:`plugins.estimator.discriminate`), at its own landing and at the winner's;
-        undecided, the estimate is ambiguous and names where a re-touch would see the
-        difference (``retouch_at_mm``). An estimate of a cut opening of a part whose rotation
-        rests on one small feature is ambiguous too unless the same measurement rules out a
-        turn of ``PINNED_TURN_DEG`` either way.
+        (:mod:`plugins.estimator.discriminate`), at its own landing and at the winner's, and
+        so is each near twin the measurement can see (:meth:`_measurable_twins`) whatever ICP
+        scored it; undecided, the estimate is ambiguous and names where a re-touch would see
+        the difference (``retouch_at_mm``). An estimate of a cut opening of a part whose
+        rotation rests on one small feature is ambiguous too unless the same measurement, all
+        in view, rules out a turn of ``PINNED_TURN_DEG`` either way.
         """
-        proc = self.recipe.process
         _require_points(peg_pts, hole_pts)
         grids = CloudGrids(peg_pts, hole_pts, self._pool)
-        hyps = multi_start_icp(
-            peg_pts,
-            hole_pts,
-            proc.icp_init_step_deg,
-            proc.icp_max_iterations,
-            proc.icp_inlier_distance_mm,
-            grids=grids,
-        )
-        best = hyps[0]
+        best, rival = self._registered(grids)
         anchor = peg_pts.mean(axis=0)
-        rival = margin_to_rival(
-            hyps,
-            grids,
-            proc.icp_inlier_distance_mm,
-            max(0.5, 5 * proc.icp_inlier_distance_mm),
-            self.recipe.symmetry,
-            close_margin=self.measure_margin,
-        )
         transform, ratio = best.transform, best.inlier_ratio
         ambiguous = rival.margin < self.ambiguity_margin
         view = None
@@ -627,12 +625,11 @@ class Touch2InsertEstimator(Estimator):
         if peg_mm_per_pixel and hole_mm_per_pixel:
             masks = self._masks(peg_h, peg_mm_per_pixel, hole_h, hole_mm_per_pixel, grids)
             transform = self._turned_by_outline(transform, masks, anchor)
-        if (rival.close or self.near_twins) and masks is not None:
+        if masks is not None and (rival.close or self._measurable_twins(hole_mm_per_pixel)):
             settled = self._settle_close_rivals(transform, rival.close, masks, peg_pts, view)
             transform, undecided, evidence, turn, retouch_at = settled
             ambiguous = undecided if rival.close else ambiguous or undecided
-            if rival.close or turn is not None:  # else ICP's rival, beyond the margin
-                rival_turn = turn
+            rival_turn = turn if rival.close or turn is not None else rival_turn
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
         if cut and masks is not None:
             transform, doubt = self._settled_cut(transform, masks, peg_pts, view, ambiguous)
@@ -660,6 +657,28 @@ class Touch2InsertEstimator(Estimator):
             opening_cut_by_view=bool(cut),
         )
 
+    def _registered(self, grids: CloudGrids):
+        """Multi-start ICP of the clouds (:func:`multi_start_icp`) and the winner's margin to
+        its best rival (:func:`margin_to_rival`): (best hypothesis, rival)."""
+        proc = self.recipe.process
+        hyps = multi_start_icp(
+            grids.peg_points,
+            grids.hole_points,
+            proc.icp_init_step_deg,
+            proc.icp_max_iterations,
+            proc.icp_inlier_distance_mm,
+            grids=grids,
+        )
+        rival = margin_to_rival(
+            hyps,
+            grids,
+            proc.icp_inlier_distance_mm,
+            max(0.5, 5 * proc.icp_inlier_distance_mm),
+            self.recipe.symmetry,
+            close_margin=self.measure_margin,
+        )
+        return hyps[0], rival
+
     def _contenders(
         self, transform: SE2, measured: SE2, close_rivals, masks, anchor
     ) -> tuple[list, list]:
@@ -680,7 +699,8 @@ class Touch2InsertEstimator(Estimator):
         landed = [
             self._turned_at_landing(transform, _turn_from(transform, r), masks, anchor) for r in own
         ]
-        landed += [self._near_twin_of(measured, t, masks, anchor) for t in self.near_twins]
+        twins = self._measurable_twins(masks.hole_mm_per_pixel)
+        landed += [self._near_twin_of(measured, t, masks, anchor) for t in twins]
 
         def differs(r: SE2) -> bool:
             return not _same_placement(r, transform, anchor, self.recipe.symmetry)
