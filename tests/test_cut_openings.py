@@ -34,6 +34,18 @@ def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous
     assert why.startswith("ambiguous") and not may_insert
 
 
+def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edge(recipes):
+    """Edge-lattice pose 5 (an M12 3.0 mm left and 3.9 mm down, its key at the bottom edge),
+    noise seed 86: the half of the key in view read as the 10° turn's, 5.8° off at
+    confidence 0.96, when only the measurement was asked."""
+    recipe = recipes["m12_a"]
+    pose, est = _estimate(recipe, 5, 86)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 5.0
+    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0 and est.evidence is None
+    assert est.retouch_at_mm is not None
+
+
 @pytest.mark.parametrize("seed", [82, 83])
 def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
     recipe = recipes["rj45"]

@@ -113,3 +113,18 @@ def test_the_outline_basin_is_where_the_part_lands_not_the_frames_origin():
         anchor,
         Symmetry(1),
     )
+
+
+def test_a_turn_is_measurable_only_where_it_moves_enough_of_the_outline_for_pixels():
+    from cell.geometry import circle, place, rectangle
+
+    hexagon = polygon([(3.6 * np.cos(a), 3.6 * np.sin(a)) for a in np.radians(range(0, 360, 60))])
+    latched = rectangle(11.7, 6.6).union(place(rectangle(3.2, 1.4), (0.0, -4.0), 0.0))
+    keyed = circle(3.0).union(place(rectangle(1.0, 1.0), (0.0, 3.2), 0.0))
+    mm_per_px = 0.0593
+    # a 1/4-inch hex's corners turned 30° are too thin once its 0.3 mm lead-in is kept clear
+    assert not discriminate.turn_measurable(hexagon, 30.0, mm_per_px, ramp_mm=0.15)
+    assert discriminate.turn_measurable(hexagon, 30.0, mm_per_px)  # without one they are not
+    assert discriminate.turn_measurable(latched, 180.0, mm_per_px)
+    assert discriminate.turn_measurable(keyed, 90.0, mm_per_px, ramp_mm=0.15)
+    assert not discriminate.turn_measurable(keyed, 90.0, 0.3)  # a coarser sensor cannot
