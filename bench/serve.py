@@ -100,7 +100,7 @@ async def _drive(endpoint: str, rounds: int, parts: int, recipe: str, pid: int,
     import logging
 
     logging.getLogger("asyncua").setLevel(logging.ERROR)  # session-timeout notices
-    client = Client(endpoint, timeout=60)
+    client = Client(endpoint, timeout=60, watchdog_intervall=60)  # probe as patient as a request
     deadline = time.monotonic() + 180
     while True:
         try:

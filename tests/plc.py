@@ -23,7 +23,9 @@ class Plc:
     """Methods and variables of the cell's namespace by name (``"Status/State"``)."""
 
     def __init__(self, endpoint: str, secure=None):
-        self.client = Client(endpoint, timeout=30)
+        # the client's liveness probe waits as long as any request: by default it gives the
+        # server 1 s, and a server starved that long on a loaded machine counts as lost
+        self.client = Client(endpoint, timeout=30, watchdog_intervall=30)
         self.secure = secure  # an async callable that configures the client's security
 
     async def __aenter__(self) -> Plc:
