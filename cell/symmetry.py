@@ -165,6 +165,7 @@ def near_twin_turns(
     turns = set()
     for m in NEAR_TWIN_ORDERS:
         for k in range(1, m):
+            # wrapped to (−180, 180] by hand: cell.geometry (wrap_deg) imports this module
             wrapped = (k * 360.0 / m + 180.0) % 360.0 - 180.0
             turns.add(round(180.0 if wrapped == -180.0 else wrapped, 6))
     return tuple(

@@ -230,7 +230,8 @@ class Touch2InsertEstimator(Estimator):
         self.outline_places_cut = boundary_fit.mostly_wide(opening)
         #: turns (deg) under which the drawing nearly repeats, though the part's symmetry
         #: does not allow them: one would score within ``measure_margin`` of the true pose on
-        #: a perfect touch, so each is measured at the winner's landing, always
+        #: a perfect touch, so each the measurement can see (_measurable_twins) is measured
+        #: at the winner's landing whatever ICP scored it
         self.near_twins = near_twin_turns(
             [peg_outline, opening], self.recipe.symmetry, self.measure_margin
         )
@@ -453,8 +454,8 @@ class Touch2InsertEstimator(Estimator):
     ) -> SE2:
         """``winner``'s near twin turned by ``turn_deg``: the winner composed with the turn
         that maps the peg touch's outline nearly onto itself (fitted on the peg touch, which
-        sees the whole peg, from a turn about the peg cloud's centre ``anchor`` (2,), mm), then
-        refined on the outlines within its basin. The turn is about the part's own centre of
+        sees the whole peg, from a turn about the peg cloud's centre ``anchor`` (2,), mm). The
+        turn is about the part's own centre of
         near symmetry, not about the cloud's centre, which a latch or a key moves off it (an
         RJ45's half turn about its cloud's centre lands 0.5–1 mm off, development poses). It
         is not refined again: the two then differ only where the drawing does not repeat,
