@@ -9,6 +9,7 @@ import csv
 import sys
 from pathlib import Path
 
+from bench.acted_on import acted_on_markdown
 from cell import __version__
 
 SECTIONS = (
@@ -108,6 +109,9 @@ def assemble(folder: Path) -> str:
         parts.append(md.read_text() if md.exists() else f"_not run yet: {md} is missing_\n")
         if stem == "sweep" and md.with_suffix(".csv").exists():
             parts.append(breaking_points(md.with_suffix(".csv")))
+        poses_csv = md.parent / "estimation-poses.csv"
+        if stem.endswith("estimation") and poses_csv.exists():
+            parts.append(acted_on_markdown(poses_csv))
         figs = sorted(md.parent.glob("*.png"))
         if stem == "sweep":
             figs = [f for f in figs if f.stem == "sweep"]

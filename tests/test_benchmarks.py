@@ -300,3 +300,59 @@ def test_a_confident_estimate_of_a_cut_opening_that_is_off_counts_as_confidently
     good = PoseError(0.1, 1.0, 0.1, "", None, True, 0.9, "", True)
     assert off_and_cut.confidently_wrong() and turned_and_cut.confidently_wrong()
     assert not ambiguous.confidently_wrong() and not good.confidently_wrong()
+
+
+POSES_HEADER = (
+    "method,connector,pose,true x mm,true y mm,true theta deg,trans mm,rot deg,confidence,"
+    "doubt,insertable,failed,seconds\n"
+)
+
+
+def test_the_acted_on_table_keeps_only_estimates_the_cell_inserts_on_as_they_stand(tmp_path):
+    from bench.acted_on import acted_on_table
+
+    poses = tmp_path / "estimation-poses.csv"
+    poses.write_text(
+        POSES_HEADER + "t2i,slot,0,1,1,0,0.05,0.5,0.9,,True,,0.2\n"
+        "t2i,slot,1,1,1,0,0.07,1.5,0.9,,True,,0.2\n"
+        "t2i,slot,2,4,4,0,4.4,179.0,0.6,ambiguous: rival turned 179°,False,,0.2\n"
+        "t2i,slot,3,4,4,0,0.3,2.0,0.9,hole opening cut by the edge of the view,True,,0.2\n"
+        "t2i,slot,4,4,4,0,,,,,,no points,0.2\n"
+        "t2i,ring,0,1,1,0,0.02,0.000,0.9,,True,,0.2\n"
+    )
+    (tmp_path / "estimation.csv").write_text(
+        "method,connector,rot mean\nt2i,slot,36.6\nt2i,ring,\n"
+    )
+    rows = {r["connector"]: r for r in acted_on_table(poses).rows}
+    slot = rows["slot"]
+    assert slot["poses"] == 5 and slot["inserted as is"] == 2
+    assert slot["trans mean"] == pytest.approx(0.06) and slot["trans worst"] == pytest.approx(0.07)
+    assert slot["rot mean"] == pytest.approx(1.0) and slot["rot worst"] == pytest.approx(1.5)
+    ring = rows["ring"]
+    assert ring["inserted as is"] == 1 and ring["rot mean"] is None  # round: no rotation
+
+
+def test_the_acted_on_table_names_the_file_and_row_it_cannot_read(tmp_path):
+    from bench.acted_on import PoseCsvError, acted_on_table
+
+    poses = tmp_path / "estimation-poses.csv"
+    poses.write_text(POSES_HEADER + "t2i,slot,0,1,1,0,0.05,half,0.9,,True,,0.2\n")
+    with pytest.raises(PoseCsvError, match=r"estimation-poses.csv:2: rot deg = 'half'"):
+        acted_on_table(poses)
+    poses.write_text("connector,trans mm\nslot,0.1\n")
+    with pytest.raises(PoseCsvError, match=r":2: not a per-pose CSV"):
+        acted_on_table(poses)
+
+
+def test_benchmarks_doc_adds_the_acted_on_table_beside_a_per_pose_csv(tmp_path):
+    from bench.doc import assemble
+
+    folder = tmp_path / "zeroshot" / "one-touch"
+    folder.mkdir(parents=True)
+    (folder / "estimation.md").write_text("### Estimation\n\n| method |\n|---|\n| x |\n")
+    (folder / "estimation-poses.csv").write_text(
+        POSES_HEADER + "t2i,slot,0,1,1,0,0.05,0.5,0.9,,True,,0.2\n"
+    )
+    doc = assemble(tmp_path)
+    assert "the estimates the cell inserts on as they stand" in doc
+    assert "| t2i | slot | 1 | 1 | 0.050 |" in doc
