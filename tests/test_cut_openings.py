@@ -1,7 +1,7 @@
-"""An opening cut by the view whose deciding feature is half seen: the estimate is ambiguous
-(the cell re-touches where the feature is, and never inserts on it as it stands), not
-confidently turned. Poses are of the edge-lattice development set (never the benchmark grid);
-the noise seeds are not the development run's, so the verdicts hold beyond one noise draw."""
+"""Development poses (never the benchmark grid) where the feature that decides a part's turn
+lies at or beyond the view's edge: the estimate is right, or ambiguous (the cell re-touches
+where the feature is and never inserts on it as it stands), never confidently turned. The
+noise seeds are not the development runs', so the verdicts hold beyond one noise draw."""
 
 from __future__ import annotations
 
@@ -15,63 +15,63 @@ from cell.touch_policy import retouch_reason
 from plugins.estimator.touch2insert import turned_about_landing
 
 
-def _estimate(recipe, index: int, seed: int):
-    pose = POSE_SETS["edge-lattice"](81, 48)[index]
+def _estimate(recipe, pose: SE2, seed: int):
     ds = touch_dataset(recipe, [pose], seed)
     peg, hole = ds.frames(0)
-    return pose, t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    return t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
 
 
-@pytest.mark.parametrize("seed", [82, 83])
-def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous(recipes, seed):
-    recipe = recipes["m12_a"]
-    pose, est = _estimate(recipe, 44, seed)
-    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
-    assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
-    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
-    assert est.retouch_at_mm is not None
+EDGE_LATTICE = POSE_SETS["edge-lattice"](81, 48)
+RANDOM = POSE_SETS["random"](77, 48)
+
+#: development poses (never the grid) where a deciding feature lies at or beyond the view's
+#: edge, each with what went wrong there before (noise seeds other than the development
+#: run's, so a verdict holds beyond one noise draw)
+HARD_POSES = {
+    # M12 edge-lattice 44: the key half seen at the edge; unpinned, 5°+ off (stop 34)
+    "m12 key half seen, seed 82": ("m12_a", EDGE_LATTICE[44], 82),
+    "m12 key half seen, seed 83": ("m12_a", EDGE_LATTICE[44], 83),
+    # M12 edge-lattice 5: the key's disagreement ran over the inset, 5.8° off at conf 0.96
+    "m12 key over the inset, seed 86": ("m12_a", EDGE_LATTICE[5], 86),
+    # RJ45 edge-lattice 36: a half turn ICP landed badly, read at the wrong landing
+    "rj45 half turn landed badly, seed 82": ("rj45", EDGE_LATTICE[36], 82),
+    "rj45 half turn landed badly, seed 83": ("rj45", EDGE_LATTICE[36], 83),
+    # RJ45 turned 90°, the latch notch unfilled: the true pose 0.15 below the turn on ICP
+    "rj45 near twin beyond the margin, seed 82": ("rj45", SE2(-0.92, -0.99, 90.0), 82),
+    "rj45 near twin beyond the margin, seed 83": ("rj45", SE2(-0.92, -0.99, 90.0), 83),
+    # RJ45 wall on the view's edge: integrated as a ramp, 4.5 mm off (refused, conf 0.57)
+    "rj45 wall on the view's edge, seed 82": ("rj45", SE2(-0.92, -0.99, 270.0), 82),
+    # RJ45 latch slot 0.9 mm from the edge: the ratio preferred the half turn by 0.05
+    "rj45 latch slot at the edge, seed 86": ("rj45", SE2(-2.35, -1.96, 0.0), 86),
+    # HDMI random 42: turned 180° and refused on the development run
+    "hdmi half turn, seed 82": ("hdmi_a", RANDOM[42], 82),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HARD_POSES))
+def test_a_pose_whose_deciding_feature_the_view_cuts_is_estimated_right_or_refused(recipes, case):
+    """Never confidently wrong: within 0.5 mm and 5° (modulo the part's symmetry), or not
+    insertable as it stands (ambiguous, naming the rival turn and where to touch again)."""
+    name, pose, seed = HARD_POSES[case]
+    recipe = recipes[name]
+    est = _estimate(recipe, pose, seed)
+    trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     why, may_insert = retouch_reason(est, recipe.process)
-    assert why.startswith("ambiguous") and not may_insert
+    if trans <= 0.5 and rot <= 5.0:
+        return
+    assert not may_insert and why.startswith("ambiguous"), (trans, rot, why)
+    assert est.rival_turn_deg is not None and est.retouch_at_mm is not None
 
 
-def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edge(recipes):
-    """Edge-lattice pose 5 (an M12 3.0 mm left and 3.9 mm down, its key at the bottom edge),
-    noise seed 86: the half of the key in view read as the 10° turn's, 5.8° off at
-    confidence 0.96, when only the measurement was asked."""
-    recipe = recipes["m12_a"]
-    pose, est = _estimate(recipe, 5, 86)
-    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
-    assert est.opening_cut_by_view and rot > 5.0
-    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0 and est.evidence is None
-    assert est.retouch_at_mm is not None
-
-
-@pytest.mark.parametrize("seed", [82, 83])
-def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
+def test_the_rj45_wall_on_the_views_edge_is_integrated_as_a_wall(recipes):
+    """The wall that the view's edge cuts keeps its flux in the Poisson integration
+    (:func:`plugins.estimator.poisson.divergence`): dropped, this pose came out 4.5 mm off at
+    confidence 0.57 (refused), the hole cloud a fragment of a ramp."""
+    _, pose, seed = HARD_POSES["rj45 wall on the view's edge, seed 82"]
     recipe = recipes["rj45"]
-    pose, est = _estimate(recipe, 36, seed)
-    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
-    assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
-    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
-    _, may_insert = retouch_reason(est, recipe.process)
-    assert not may_insert
-
-
-@pytest.mark.parametrize("seed", [82, 83])
-def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes, seed):
-    """A development pose (not of the grid): an RJ45 jack turned 90°, its opening running
-    off the view's bottom edge, with the latch notch the gel does not fill. ICP's best
-    placement is the forbidden half turn and its true pose scores 0.15–0.17 below."""
-    recipe = recipes["rj45"]
-    pose = SE2(-0.92, -0.99, 90.0)
-    ds = touch_dataset(recipe, [pose], seed)
-    peg, hole = ds.frames(0)
-    est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
-    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
-    assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
-    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
-    _, may_insert = retouch_reason(est, recipe.process)
-    assert not may_insert
+    est = _estimate(recipe, pose, seed)
+    trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert trans < 0.3 and rot < 1.0 and est.confidence > 0.9
 
 
 def test_a_turn_about_the_landing_keeps_where_the_part_lands():

@@ -1,9 +1,13 @@
 """Differentiable Poisson integration, for training gradient models on the height they give.
 
-The same discretisation as :class:`plugins.estimator.poisson.PoissonSolver`:
-the divergence of :func:`plugins.estimator.poisson.divergence`, and a Neumann boundary by
-way of the type-II DCT. Here the DCT is taken as the FFT of the half-sample mirrored array
-(2H × 2W), because torch has no DCT. The eigenvalues ``2 cos(π k / N) − 2`` are the same.
+The discretisation of :class:`plugins.estimator.poisson.PoissonSolver` (a Neumann boundary
+by way of the type-II DCT), but with the one-sided border divergence the shipped CNN was
+trained with: the estimator's solver now carries the flux of a gradient at the view's
+border (a wall the edge cuts), and the two agree wherever none crosses the outermost two
+pixels. Retraining with the estimator's stencil changes the shipped weights and every
+benchmark, so it waits for a full re-run. Here the DCT is taken as the FFT of the
+half-sample mirrored array (2H × 2W), because torch has no DCT. The eigenvalues
+``2 cos(π k / N) − 2`` are the same.
 
 A per-pixel gradient loss barely notices a wall that is 40 % too shallow: it is a few pixels
 wide. The integrated height notices it everywhere past the wall, and heights are what the
@@ -18,7 +22,8 @@ import torch
 
 
 def divergence(g: torch.Tensor) -> torch.Tensor:
-    """Divergence of gradients ``g`` (N, 2, H, W) in px/px → (N, H, W), as poisson.py."""
+    """Divergence of gradients ``g`` (N, 2, H, W) in px/px → (N, H, W): central inside,
+    one-sided at the border (see the module docstring)."""
     gx, gy = g[:, 0], g[:, 1]
     fx = torch.cat(
         [

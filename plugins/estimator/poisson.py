@@ -12,16 +12,25 @@ from scipy import fft
 
 
 def divergence(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    """Discrete divergence of a gradient field, shape (H, W), consistent with the solver."""
+    """Discrete divergence of a gradient field, shape (H, W), consistent with the solver.
+
+    The solver's Laplacian is the 5-point one with reflecting (zero-flux) boundaries, so
+    this is its adjoint difference of the gradients taken between neighbouring pixels (the
+    mean of the two): the central difference inside, and at the border the flux of the one
+    pixel pair inside the view, none from beyond it. That is the least-squares surface of
+    the gradients. The border's one-sided difference it replaces (``g[1] − g[0]``) dropped
+    the flux of a wall lying at the edge of the view: an opening whose wall the edge cuts
+    came out as a ramp some 0.3 mm deep across the opening, and the thresholded hole cloud as
+    a fragment of it (an RJ45 jack 4.5 mm off; development poses).
+    """
     fx = np.zeros_like(gx)
     fy = np.zeros_like(gy)
     fx[:, 1:-1] = (gx[:, 2:] - gx[:, :-2]) / 2.0
     fy[1:-1, :] = (gy[2:, :] - gy[:-2, :]) / 2.0
-    # one-sided at the border, the reflecting boundary carries the rest
-    fx[:, 0] = gx[:, 1] - gx[:, 0]
-    fx[:, -1] = gx[:, -1] - gx[:, -2]
-    fy[0, :] = gy[1, :] - gy[0, :]
-    fy[-1, :] = gy[-1, :] - gy[-2, :]
+    fx[:, 0] = (gx[:, 0] + gx[:, 1]) / 2.0
+    fx[:, -1] = -(gx[:, -2] + gx[:, -1]) / 2.0
+    fy[0, :] = (gy[0, :] + gy[1, :]) / 2.0
+    fy[-1, :] = -(gy[-2, :] + gy[-1, :]) / 2.0
     return fx + fy
 
 
