@@ -41,7 +41,7 @@ def test_poisson_solver_recovers_a_smooth_surface():
     assert np.abs((rec - rec.mean()) - (z - z.mean())).max() < 0.2  # of a 20 px bump
 
 
-def test_poisson_solver_keeps_a_wall_that_the_edge_of_the_view_cuts():
+def test_the_adjoint_border_keeps_a_wall_that_the_edge_of_the_view_cuts():
     rows, cols = np.mgrid[0:240, 0:320]
 
     def step(x):
@@ -51,20 +51,21 @@ def test_poisson_solver_keeps_a_wall_that_the_edge_of_the_view_cuts():
     z = 10 * step((cols - 100) / 2) * step((220 - cols) / 2) * step((180 - rows) / 2)
     z = z * step((rows - 1) / 2)
     gy, gx = np.gradient(z)
-    rec = PoissonSolver(240, 320).solve(gx, gy)
+    rec = PoissonSolver(240, 320, border="adjoint").solve(gx, gy)
     assert np.abs((rec - rec.mean()) - (z - z.mean())).max() < 0.5
     assert np.ptp(rec[20:170, 120:200]) < 0.5  # flat across the opening: no ramp
+    one_sided = PoissonSolver(240, 320).solve(gx, gy)  # the default drops the wall's flux
+    assert np.ptp(one_sided[20:170, 120:200]) > 5.0
+    with pytest.raises(ValueError, match="unknown border 'mirror'; known: \\('one-sided'"):
+        PoissonSolver(8, 8, border="mirror")
 
 
-def test_training_integration_matches_the_estimators_poisson_solver_inside_the_view(rng):
+def test_training_integration_matches_the_estimators_poisson_solver(rng):
     import torch
 
     from plugins.estimator.height_loss import height_l1, integrate
 
-    # the training loss keeps the border stencil the shipped CNN was trained with; the two
-    # agree wherever no gradient crosses the view's outermost two pixels
     g = rng.normal(size=(2, 48, 64))
-    g[:, :2, :] = g[:, -2:, :] = g[:, :, :2] = g[:, :, -2:] = 0.0
     ref = PoissonSolver(48, 64).solve(g[0], g[1])
     out = integrate(torch.from_numpy(g[None]))[0].numpy()
     assert np.abs(out - ref).max() < 1e-9 * np.abs(ref).max()

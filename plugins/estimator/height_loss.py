@@ -1,11 +1,8 @@
 """Differentiable Poisson integration, for training gradient models on the height they give.
 
-The discretisation of :class:`plugins.estimator.poisson.PoissonSolver` (a Neumann boundary
-by way of the type-II DCT), but with the one-sided border divergence the shipped CNN was
-trained with: the estimator's solver now carries the flux of a gradient at the view's
-border (a wall the edge cuts), and the two agree wherever none crosses the outermost two
-pixels. Retraining with the estimator's stencil changes the shipped weights and every
-benchmark, so it waits for a full re-run. Here the DCT is taken as the FFT of the
+The same discretisation as :class:`plugins.estimator.poisson.PoissonSolver` with its default
+(``one-sided``) border: the divergence of :func:`plugins.estimator.poisson.divergence`, and a
+Neumann boundary by way of the type-II DCT. Here the DCT is taken as the FFT of the
 half-sample mirrored array (2H × 2W), because torch has no DCT. The eigenvalues
 ``2 cos(π k / N) − 2`` are the same.
 
@@ -22,8 +19,8 @@ import torch
 
 
 def divergence(g: torch.Tensor) -> torch.Tensor:
-    """Divergence of gradients ``g`` (N, 2, H, W) in px/px → (N, H, W): central inside,
-    one-sided at the border (see the module docstring)."""
+    """Divergence of gradients ``g`` (N, 2, H, W) in px/px → (N, H, W), as poisson.py's
+    default (one-sided) border."""
     gx, gy = g[:, 0], g[:, 1]
     fx = torch.cat(
         [

@@ -10,46 +10,64 @@ from __future__ import annotations
 import numpy as np
 from scipy import fft
 
+#: how the divergence treats the view's border: ``one-sided`` (``g[1] − g[0]``, the stencil
+#: the shipped CNN was trained with, :mod:`plugins.estimator.height_loss`) or ``adjoint``
+#: (the solver's own, see :func:`divergence`)
+BORDERS = ("one-sided", "adjoint")
 
-def divergence(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
-    """Discrete divergence of a gradient field, shape (H, W), consistent with the solver.
 
-    The solver's Laplacian is the 5-point one with reflecting (zero-flux) boundaries, so
-    this is its adjoint difference of the gradients taken between neighbouring pixels (the
-    mean of the two): the central difference inside, and at the border the flux of the one
-    pixel pair inside the view, none from beyond it. That is the least-squares surface of
-    the gradients. The border's one-sided difference it replaces (``g[1] − g[0]``) dropped
-    the flux of a wall lying at the edge of the view: an opening whose wall the edge cuts
-    came out as a ramp some 0.3 mm deep across the opening, and the thresholded hole cloud as
-    a fragment of it (an RJ45 jack 4.5 mm off; development poses).
+def divergence(gx: np.ndarray, gy: np.ndarray, border: str = "one-sided") -> np.ndarray:
+    """Discrete divergence of a gradient field, shape (H, W): central differences inside.
+
+    At the border, ``adjoint`` is the adjoint of the solver's 5-point Laplacian with
+    reflecting (zero-flux) boundaries: the flux of the one pixel pair inside the view, none
+    from beyond it, which makes the result the least-squares surface of the gradients.
+    ``one-sided`` takes ``g[1] − g[0]`` there, which drops the flux of a gradient lying on
+    the border: an opening whose wall the view's edge cuts comes out as a ramp some 0.3 mm
+    deep across the opening, and its thresholded hole cloud as a fragment (an RJ45 jack
+    4.5 mm off, refused; development poses). It stays the default because with the shipped
+    CNN ``adjoint`` loses an RCA socket's ring where it reaches the view's bottom edge (the
+    cloud stops short of the edge, so the estimate is not flagged cut, and lands 0.3–0.4 mm
+    off; development poses and the grid) until the CNN is retrained on that stencil.
     """
+    if border not in BORDERS:
+        raise ValueError(f"unknown border {border!r}; known: {BORDERS}")
     fx = np.zeros_like(gx)
     fy = np.zeros_like(gy)
     fx[:, 1:-1] = (gx[:, 2:] - gx[:, :-2]) / 2.0
     fy[1:-1, :] = (gy[2:, :] - gy[:-2, :]) / 2.0
-    fx[:, 0] = (gx[:, 0] + gx[:, 1]) / 2.0
-    fx[:, -1] = -(gx[:, -2] + gx[:, -1]) / 2.0
-    fy[0, :] = (gy[0, :] + gy[1, :]) / 2.0
-    fy[-1, :] = -(gy[-2, :] + gy[-1, :]) / 2.0
+    if border == "adjoint":
+        fx[:, 0] = (gx[:, 0] + gx[:, 1]) / 2.0
+        fx[:, -1] = -(gx[:, -2] + gx[:, -1]) / 2.0
+        fy[0, :] = (gy[0, :] + gy[1, :]) / 2.0
+        fy[-1, :] = -(gy[-2, :] + gy[-1, :]) / 2.0
+    else:
+        fx[:, 0] = gx[:, 1] - gx[:, 0]
+        fx[:, -1] = gx[:, -1] - gx[:, -2]
+        fy[0, :] = gy[1, :] - gy[0, :]
+        fy[-1, :] = gy[-1, :] - gy[-2, :]
     return fx + fy
 
 
 class PoissonSolver:
     """DCT Poisson solver for a fixed image size; the eigenvalue grid is built once."""
 
-    def __init__(self, height: int, width: int):
+    def __init__(self, height: int, width: int, border: str = "one-sided"):
         ky = np.arange(height)[:, None]
         kx = np.arange(width)[None, :]
         denom = (2 * np.cos(np.pi * kx / width) - 2) + (2 * np.cos(np.pi * ky / height) - 2)
         denom[0, 0] = 1.0
         self._denom = denom
         self.shape = (height, width)
+        if border not in BORDERS:
+            raise ValueError(f"unknown border {border!r}; known: {BORDERS}")
+        self.border = border
 
     def solve(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
         """Integrate gradients (H, W) in px/px into a height map (H, W) in px, zero mean."""
         if gx.shape != self.shape or gy.shape != self.shape:
             raise ValueError(f"gradient maps must be {self.shape}, got {gx.shape}, {gy.shape}")
-        f_hat = fft.dctn(divergence(gx, gy), type=2, norm="ortho", workers=1)
+        f_hat = fft.dctn(divergence(gx, gy, self.border), type=2, norm="ortho", workers=1)
         z_hat = f_hat / self._denom
         z_hat[0, 0] = 0.0
         return fft.idctn(z_hat, type=2, norm="ortho", workers=1)

@@ -18,16 +18,23 @@ class Reconstructor:
     background's brightness (:func:`plugins.estimator.photometric.match_illumination`).
     """
 
-    def __init__(self, model: GradientModel, illumination_correction: bool = True):
+    def __init__(
+        self,
+        model: GradientModel,
+        illumination_correction: bool = True,
+        poisson_border: str = "one-sided",
+    ):
         self.model = model
         self.illumination_correction = illumination_correction
+        #: the Poisson divergence's border stencil (:data:`plugins.estimator.poisson.BORDERS`)
+        self.poisson_border = poisson_border
         self._solvers: dict[tuple[int, int], PoissonSolver] = {}
         self._background_height: dict[int, np.ndarray] = {}
         self._background_lock = threading.Lock()  # one thread computes, the others wait
 
     def _solver(self, shape: tuple[int, int]) -> PoissonSolver:
         if shape not in self._solvers:
-            self._solvers[shape] = PoissonSolver(*shape)
+            self._solvers[shape] = PoissonSolver(*shape, border=self.poisson_border)
         return self._solvers[shape]
 
     def prepare(self, background: np.ndarray) -> np.ndarray:

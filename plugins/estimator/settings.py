@@ -32,6 +32,9 @@ class Touch2InsertParams(PluginParams):
     #: needs the weights' identity, which the shipped weights and every calibration have)
     domain_gate: StrictBool = True
     illumination_correction: StrictBool = True  # match each frame's channels to the background
+    #: the Poisson divergence at the view's border (plugins/estimator/poisson.py): one-sided
+    #: (what the shipped CNN was trained with) or adjoint (keeps a wall the edge cuts)
+    poisson_border: Literal["one-sided", "adjoint"] = "one-sided"
     #: cores to use: with two or more, peg and hole are reconstructed side by side, each with
     #: half of them as torch intra-op threads (faster than one frame on two threads)
     threads: int = Field(2, ge=1)

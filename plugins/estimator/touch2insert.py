@@ -36,7 +36,9 @@ cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct i
 an estimate on a CPU with native bfloat16 (AVX512-BF16, AMX), slower elsewhere, and a few
 percent less accurate on the development poses), ``illumination_correction`` (default true:
 each frame is brought to its background's brightness before the gradient model, see
-:mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper).
+:mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper),
+``poisson_border`` (``one-sided``, default, or ``adjoint``: see
+:func:`plugins.estimator.poisson.divergence`).
 """
 
 from __future__ import annotations
@@ -191,6 +193,7 @@ class Touch2InsertEstimator(Estimator):
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
+            p.poisson_border,
         )
         weights_file = Path(weights) if weights else WEIGHTS_DIR / f"{self.model_name}.npz"
         #: what the model's calibration frames looked like (None: no gate)
