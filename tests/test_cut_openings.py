@@ -67,6 +67,61 @@ def test_a_pose_whose_deciding_feature_the_view_cuts_is_estimated_right_or_refus
         assert est.rival_turn_deg is not None and est.retouch_at_mm is not None
 
 
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous(recipes, seed):
+    recipe = recipes["m12_a"]
+    pose = EDGE_LATTICE[44]
+    est = _estimate(recipe, pose, seed)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
+    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
+    assert est.retouch_at_mm is not None
+    why, may_insert = retouch_reason(est, recipe.process)
+    assert why.startswith("ambiguous") and not may_insert
+
+
+def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edge(recipes):
+    """Edge-lattice pose 5 (an M12 3.0 mm left and 3.9 mm down, its key at the bottom edge),
+    noise seed 86: the half of the key in view read as the 10° turn's, 5.8° off at
+    confidence 0.96, when only the measurement was asked."""
+    recipe = recipes["m12_a"]
+    pose = EDGE_LATTICE[5]
+    est = _estimate(recipe, pose, 86)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 5.0
+    assert est.ambiguous and abs(est.rival_turn_deg) == 10.0 and est.evidence is None
+    assert est.retouch_at_mm is not None
+
+
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
+    recipe = recipes["rj45"]
+    pose = EDGE_LATTICE[36]
+    est = _estimate(recipe, pose, seed)
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
+    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
+    _, may_insert = retouch_reason(est, recipe.process)
+    assert not may_insert
+
+
+@pytest.mark.parametrize("seed", [82, 83])
+def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes, seed):
+    """A development pose (not of the grid): an RJ45 jack turned 90°, its opening running
+    off the view's bottom edge, with the latch notch the gel does not fill. ICP's best
+    placement is the forbidden half turn and its true pose scores 0.15–0.17 below."""
+    recipe = recipes["rj45"]
+    pose = SE2(-0.92, -0.99, 90.0)
+    ds = touch_dataset(recipe, [pose], seed)
+    peg, hole = ds.frames(0)
+    est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
+    assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
+    assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
+    _, may_insert = retouch_reason(est, recipe.process)
+    assert not may_insert
+
+
 def test_the_rj45_wall_on_the_views_edge_is_kept_by_the_adjoint_border(recipes):
     """With ``poisson_border: adjoint`` the wall that the view's edge cuts keeps its flux
     (:func:`plugins.estimator.poisson.divergence`); with the default one-sided border this
