@@ -442,7 +442,7 @@ def test_a_brightness_drift_between_background_and_touches_is_corrected(recipes)
             rec, mpp = est.reconstructor, frame.mm_per_pixel
             clean = rec.height_mm(frame.image, bg.image, mpp)
             off.append(np.abs(rec.height_mm(drifted(frame, gain).image, bg.image, mpp) - clean))
-        # read as captured, the drift is taken for slope: 0.13 mm mean here, 0.01 corrected
+        # read as captured, the drift is taken for slope: 0.08-0.11 mm mean here, 0.01 corrected
         assert off[0].mean() < 0.02 and off[1].mean() > 5 * off[0].mean()
     with pytest.raises(PluginError, match="illumination_correction: Input should be a valid bool"):
         Touch2InsertEstimator({"illumination_correction": "yes"}, PluginContext(recipe, 0))
