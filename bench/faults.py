@@ -248,7 +248,11 @@ def _loopback_cell(base: Path, folder: Path, ft: str) -> Path:
     import yaml
 
     data = yaml.safe_load(base.read_text())
-    data["sensor"]["params"]["frame_timeout_s"] = 3.0
+    # no loopback fault is the tactile stream's (the sim cell's are), so this is only how
+    # long a cycle waits for a frame the simulator renders with Taxim: the shipped loopback
+    # cell's 10 s, since beside the CPU burners a render took longer than 3 s (a fresh-clone
+    # CI run, the next cycle after a gripper fault)
+    data["sensor"]["params"]["frame_timeout_s"] = 10.0
     data["robot"]["params"]["max_lost_packets"] = 50
     data["robot"]["params"]["speed_mm_s"] = 1400  # the MXT simulator's 5 mm per 3.5 ms
     if ft == "ati_netcan":
