@@ -103,7 +103,7 @@ def acted_on_table(path: Path) -> Table:
         rot_values = [] if (method, connector) in round_rows else [r for r in rots if r is not None]
         row = {"method": method, "connector": connector, "poses": len(rows)}
         row["inserted as is"] = len(kept)
-        row |= _stats([t for t in trans if t is not None], "trans")
+        row |= _stats(trans, "trans")  # every one a number: checked above
         row |= _stats(rot_values, "rot")
         table.rows.append(row)
     table.notes += NOTES

@@ -58,6 +58,9 @@ def test_the_adjoint_border_keeps_a_wall_that_the_edge_of_the_view_cuts():
     assert np.ptp(one_sided[20:170, 120:200]) > 5.0
     with pytest.raises(ValueError, match="unknown border 'mirror'; known: \\('one-sided'"):
         PoissonSolver(8, 8, border="mirror")
+    from plugins.estimator import poisson, settings
+
+    assert settings.POISSON_BORDERS == poisson.BORDERS  # the param offers what the solver has
 
 
 def test_training_integration_matches_the_estimators_poisson_solver(rng):

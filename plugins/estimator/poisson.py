@@ -16,6 +16,12 @@ from scipy import fft
 BORDERS = ("one-sided", "adjoint")
 
 
+def _known(border: str) -> str:
+    if border not in BORDERS:
+        raise ValueError(f"unknown border {border!r}; known: {BORDERS}")
+    return border
+
+
 def divergence(gx: np.ndarray, gy: np.ndarray, border: str = "one-sided") -> np.ndarray:
     """Discrete divergence of a gradient field, shape (H, W): central differences inside.
 
@@ -30,8 +36,7 @@ def divergence(gx: np.ndarray, gy: np.ndarray, border: str = "one-sided") -> np.
     cloud stops short of the edge, so the estimate is not flagged cut, and lands 0.3–0.4 mm
     off; development poses and the grid) until the CNN is retrained on that stencil.
     """
-    if border not in BORDERS:
-        raise ValueError(f"unknown border {border!r}; known: {BORDERS}")
+    _known(border)
     fx = np.zeros_like(gx)
     fy = np.zeros_like(gy)
     fx[:, 1:-1] = (gx[:, 2:] - gx[:, :-2]) / 2.0
@@ -59,9 +64,7 @@ class PoissonSolver:
         denom[0, 0] = 1.0
         self._denom = denom
         self.shape = (height, width)
-        if border not in BORDERS:
-            raise ValueError(f"unknown border {border!r}; known: {BORDERS}")
-        self.border = border
+        self.border = _known(border)
 
     def solve(self, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
         """Integrate gradients (H, W) in px/px into a height map (H, W) in px, zero mean."""

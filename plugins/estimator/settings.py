@@ -17,6 +17,9 @@ BFLOAT16_MODELS = frozenset({"cnn"})
 #: the CNN's arithmetic (plugins/estimator/cnn_inference.py)
 PRECISIONS = ("float32", "bfloat16")
 THRESHOLDS = ("plateau", "fixed")
+#: the Poisson divergence's border stencils (plugins/estimator/poisson.py's BORDERS, kept
+#: here so that parsing params imports no numerics)
+POISSON_BORDERS = ("one-sided", "adjoint")
 
 
 class Touch2InsertParams(PluginParams):
@@ -34,7 +37,7 @@ class Touch2InsertParams(PluginParams):
     illumination_correction: StrictBool = True  # match each frame's channels to the background
     #: the Poisson divergence at the view's border (plugins/estimator/poisson.py): one-sided
     #: (what the shipped CNN was trained with) or adjoint (keeps a wall the edge cuts)
-    poisson_border: Literal["one-sided", "adjoint"] = "one-sided"
+    poisson_border: Literal[POISSON_BORDERS] = "one-sided"  # type: ignore[valid-type]
     #: cores to use: with two or more, peg and hole are reconstructed side by side, each with
     #: half of them as torch intra-op threads (faster than one frame on two threads)
     threads: int = Field(2, ge=1)
