@@ -44,19 +44,30 @@ PREFIX = "loopback:"
 
 
 class TactileFeed:
-    """Renders a frame on every press of the gel on a part; writes N backgrounds per cycle."""
+    """Renders a frame on every press of the gel on a part; writes N backgrounds per cycle.
+
+    A render takes 0.2 s to over a second on a loaded machine, so a cycle can end (a fault,
+    the safe state) and the next one begin while a press of the last is still being
+    rendered. Every frame belongs to a cycle (``generation``): a render that finishes after
+    its cycle ended is dropped (``dropped_stale``), never streamed into the next cycle, where
+    the camera plugin would read it as the next press.
+    """
 
     def __init__(self, world: LoopbackWorld, sensor: TaximSensor, folder: Path, n_bg: int):
         self.world, self.sensor, self.folder, self.n_bg = world, sensor, folder, n_bg
         self.number = 0
         self.rendered = 0
+        self.dropped_stale = 0  # renders finished after their cycle ended, not written
+        self.generation = 0  # the cycle the frames being written belong to
         self.truth: dict[str, SE2] = {}  # SIMULATION TRUTH: T_s_part of the last press per kind
         self.error: str | None = None
+        self._lock = threading.Lock()  # the folder, the frame number, truth and generation
         self._stop = False
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _write(self, image_rgb: np.ndarray) -> None:
+        """Write the next numbered frame (called with the lock held)."""
         tmp = self.folder / f".{self.number:06d}.tmp.png"
         cv2.imwrite(str(tmp), np.ascontiguousarray(image_rgb[:, :, ::-1]))
         tmp.rename(self.folder / f"{self.number:06d}.png")  # atomic: never a half-written frame
@@ -64,26 +75,37 @@ class TactileFeed:
 
     def new_cycle(self) -> None:
         """Drop unread frames of the last cycle, then stream the no-contact backgrounds."""
-        for p in self.folder.glob("*.png"):
-            p.unlink()
-        self.truth = {}
-        for _ in range(self.n_bg):
-            self._write(self.sensor.background().image)
+        with self._lock:
+            self.generation += 1
+            for p in self.folder.glob("*.png"):
+                p.unlink()
+            self.truth = {}
+            for _ in range(self.n_bg):
+                self._write(self.sensor.background().image)
+
+    def _publish(self, generation: int, kind: str, frame) -> None:
+        """Stream one rendered press, unless its cycle ended while it was being rendered."""
+        with self._lock:
+            if generation != self.generation:
+                self.dropped_stale += 1
+                return
+            self.truth[kind] = frame.truth.T_s_part
+            self._write(frame.image)
+            self.rendered += 1
 
     def _run(self) -> None:
         last = None
         while not self._stop:
+            generation = self.generation
             kind = self.world.touched_part()
-            key = (kind, self.world.pose_key()) if kind else None
+            key = (generation, kind, self.world.pose_key()) if kind else None
             if key is not None and key != last:
                 try:
                     frame = self.sensor.capture(kind)
-                    self.truth[kind] = frame.truth.T_s_part
-                    self._write(frame.image)
-                    self.rendered += 1
                 except Exception as exc:  # the feed dies like a camera would; capture times out
                     self.error = str(exc)
                     return
+                self._publish(generation, kind, frame)
             last = key
             time.sleep(0.01)
 
