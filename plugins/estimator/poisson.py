@@ -34,7 +34,8 @@ def divergence(gx: np.ndarray, gy: np.ndarray, border: str = "one-sided") -> np.
     4.5 mm off, refused; development poses). It stays the default because with the shipped
     CNN ``adjoint`` loses an RCA socket's ring where it reaches the view's bottom edge (the
     cloud stops short of the edge, so the estimate is not flagged cut, and lands 0.3–0.4 mm
-    off; development poses and the grid) until the CNN is retrained on that stencil.
+    off; development poses and the grid). A CNN retrained on ``adjoint`` lost RCA's in-view
+    accuracy instead (README, "Integration at the edge of the view").
     """
     _known(border)
     fx = np.zeros_like(gx)
