@@ -1,7 +1,13 @@
 """Development poses (never the benchmark grid) where the feature that decides a part's turn
 lies at or beyond the view's edge: the estimate is right, or ambiguous (the cell re-touches
 where the feature is and never inserts on it as it stands), never confidently turned. The
-noise seeds are not the development runs', so the verdicts hold beyond one noise draw."""
+noise seeds are not the development runs', so the verdicts hold beyond one noise draw.
+
+The mechanism tests (a turn left unpinned, a half turn measured at the winner's landing, a
+near twin beyond the margin) read these poses through the one-sided Poisson border, whose
+lost wall at the view's edge leaves the evidence as those mechanisms met it; with the
+default border (adjoint for these parts) most of them come out right, which the
+right-or-refused test checks."""
 
 from __future__ import annotations
 
@@ -17,10 +23,11 @@ from cell.touch_policy import retouch_reason
 from plugins.estimator.touch2insert import Touch2InsertEstimator, turned_about_landing
 
 
-def _estimate(recipe, pose: SE2, seed: int):
+def _estimate(recipe, pose: SE2, seed: int, border: str = "auto"):
     ds = touch_dataset(recipe, [pose], seed)
     peg, hole = ds.frames(0)
-    return t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    estimator = Touch2InsertEstimator({"poisson_border": border}, PluginContext(recipe, 0))
+    return estimator.estimate(peg, hole, ds.background())
 
 
 EDGE_LATTICE = POSE_SETS["edge-lattice"](81, 48)
@@ -71,7 +78,7 @@ def test_a_pose_whose_deciding_feature_the_view_cuts_is_estimated_right_or_refus
 def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous(recipes, seed):
     recipe = recipes["m12_a"]
     pose = EDGE_LATTICE[44]
-    est = _estimate(recipe, pose, seed)
+    est = _estimate(recipe, pose, seed, "one-sided")
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
     assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
@@ -86,7 +93,7 @@ def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edg
     confidence 0.96, when only the measurement was asked."""
     recipe = recipes["m12_a"]
     pose = EDGE_LATTICE[5]
-    est = _estimate(recipe, pose, 86)
+    est = _estimate(recipe, pose, 86, "one-sided")
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 5.0
     assert est.ambiguous and abs(est.rival_turn_deg) == 10.0 and est.evidence is None
@@ -97,7 +104,7 @@ def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edg
 def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
     recipe = recipes["rj45"]
     pose = EDGE_LATTICE[36]
-    est = _estimate(recipe, pose, seed)
+    est = _estimate(recipe, pose, seed, "one-sided")
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
@@ -112,9 +119,7 @@ def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes
     placement is the forbidden half turn and its true pose scores 0.15–0.17 below."""
     recipe = recipes["rj45"]
     pose = SE2(-0.92, -0.99, 90.0)
-    ds = touch_dataset(recipe, [pose], seed)
-    peg, hole = ds.frames(0)
-    est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
+    est = _estimate(recipe, pose, seed, "one-sided")
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
@@ -122,20 +127,39 @@ def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes
     assert not may_insert
 
 
-def test_the_rj45_wall_on_the_views_edge_is_kept_by_the_adjoint_border(recipes):
-    """With ``poisson_border: adjoint`` the wall that the view's edge cuts keeps its flux
-    (:func:`plugins.estimator.poisson.divergence`); with the default one-sided border this
-    pose comes out 4.5 mm off and is refused (the hard-pose test above)."""
+def test_the_rj45_wall_on_the_views_edge_is_kept_by_the_default_border(recipes):
+    """An RJ45 opening is placed by its outline, so the default border is the adjoint one,
+    which keeps the flux of the wall the view's edge cuts
+    (:func:`plugins.estimator.poisson.divergence`); the one-sided border puts this pose
+    4.5 mm off (refused, confidence 0.57)."""
     _, pose, seed = HARD_POSES["rj45 wall on the view's edge, seed 82"]
     recipe = recipes["rj45"]
-    ds = touch_dataset(recipe, [pose], seed)
-    peg, hole = ds.frames(0)
-    adjoint = Touch2InsertEstimator({"poisson_border": "adjoint"}, PluginContext(recipe, 0))
-    est = adjoint.estimate(peg, hole, ds.background())
+    est = _estimate(recipe, pose, seed)
     trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert trans < 0.3 and rot < 1.0 and est.confidence > 0.9
+    one_sided = _estimate(recipe, pose, seed, "one-sided")
+    assert pose_error(one_sided.T_sp_sh, pose, recipe.symmetry)[0] > 2.0
+    assert one_sided.confidence < recipe.process.min_confidence
     with pytest.raises(PluginError, match="poisson_border"):
         Touch2InsertEstimator({"poisson_border": "mirror"}, PluginContext(recipe, 0))
+
+
+@pytest.mark.parametrize(
+    "name,border",
+    [("rj45", "adjoint"), ("hdmi_a", "adjoint"), ("m12_a", "adjoint"), ("usb_b", "adjoint"),
+     ("rca", "one-sided"), ("usb_c", "one-sided"), ("lightning", "one-sided")],
+)  # fmt: skip
+def test_the_default_border_is_adjoint_where_an_outline_places_the_cut_opening(
+    recipes, name, border
+):
+    recipe = recipes[name]
+    auto = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    assert auto.reconstructor.poisson_border == border
+    assert auto.outline_places_cut == (border == "adjoint")
+    assert auto.health()["poisson_border"] == border
+    for choice in ("one-sided", "adjoint"):  # a stencil named in the params is used as is
+        chosen = Touch2InsertEstimator({"poisson_border": choice}, PluginContext(recipe, 0))
+        assert chosen.reconstructor.poisson_border == choice
 
 
 def test_a_turn_about_the_landing_keeps_where_the_part_lands():

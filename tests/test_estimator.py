@@ -529,18 +529,24 @@ def test_a_forbidden_half_turn_ahead_on_the_ratio_is_measured_and_refused_if_und
     """A development pose (not the grid) where the RJ45's latch slot lies 0.9 mm from the
     view's edge and the hole cloud loses it: the inlier ratio prefers the half turn by about
     0.05, beyond the ambiguity margin. Scored alone it is inserted on, turned; measured where
-    the two disagree it is refused, naming the turn and where to touch again."""
+    the two disagree it is refused, naming the turn and where to touch again. Read through
+    the one-sided Poisson border, which loses the slot; the default (adjoint for an RJ45)
+    keeps it, and the ratio alone gets the turn right (test_cut_openings' hard poses)."""
     from bench.datasets import touch_dataset
 
     recipe = recipes["rj45"]
     truth = SE2(-2.35, -1.96, 0.0)
     ds = touch_dataset(recipe, [truth], 86)
     peg, hole = ds.frames(0)
-    by_ratio = Touch2InsertEstimator({"measure_margin": 0.03}, PluginContext(recipe, 0))
+    one_sided = {"poisson_border": "one-sided"}
+    by_ratio = Touch2InsertEstimator(
+        {**one_sided, "measure_margin": 0.03}, PluginContext(recipe, 0)
+    )
     est = by_ratio.estimate(peg, hole, ds.background())
     assert not est.ambiguous and est.margin > 0.03
     assert pose_error(est.T_sp_sh, truth, recipe.symmetry)[1] > 170  # confidently turned
-    est = Touch2InsertEstimator({}, PluginContext(recipe, 0)).estimate(peg, hole, ds.background())
+    measured = Touch2InsertEstimator(one_sided, PluginContext(recipe, 0))
+    est = measured.estimate(peg, hole, ds.background())
     if not est.ambiguous:
         assert pose_error(est.T_sp_sh, truth, recipe.symmetry)[1] < 5.0
         return

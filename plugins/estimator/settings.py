@@ -18,8 +18,9 @@ BFLOAT16_MODELS = frozenset({"cnn"})
 PRECISIONS = ("float32", "bfloat16")
 THRESHOLDS = ("plateau", "fixed")
 #: the Poisson divergence's border stencils (plugins/estimator/poisson.py's BORDERS, kept
-#: here so that parsing params imports no numerics)
+#: here so that parsing params imports no numerics), and ``auto``: chosen per recipe
 POISSON_BORDERS = ("one-sided", "adjoint")
+POISSON_BORDER_CHOICES = ("auto", *POISSON_BORDERS)
 
 
 class Touch2InsertParams(PluginParams):
@@ -36,8 +37,9 @@ class Touch2InsertParams(PluginParams):
     domain_gate: StrictBool = True
     illumination_correction: StrictBool = True  # match each frame's channels to the background
     #: the Poisson divergence at the view's border (plugins/estimator/poisson.py): one-sided
-    #: (what the shipped CNN was trained with) or adjoint (keeps a wall the edge cuts)
-    poisson_border: Literal[POISSON_BORDERS] = "one-sided"  # type: ignore[valid-type]
+    #: (what the shipped CNN was trained with), adjoint (keeps a wall the edge cuts), or auto:
+    #: adjoint for an opening placed by its outline when the view cuts it, else one-sided
+    poisson_border: Literal[POISSON_BORDER_CHOICES] = "auto"  # type: ignore[valid-type]
     #: cores to use: with two or more, peg and hole are reconstructed side by side, each with
     #: half of them as torch intra-op threads (faster than one frame on two threads)
     threads: int = Field(2, ge=1)

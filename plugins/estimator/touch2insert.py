@@ -37,8 +37,9 @@ an estimate on a CPU with native bfloat16 (AVX512-BF16, AMX), slower elsewhere, 
 percent less accurate on the development poses), ``illumination_correction`` (default true:
 each frame is brought to its background's brightness before the gradient model, see
 :mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper),
-``poisson_border`` (``one-sided``, default, or ``adjoint``: see
-:func:`plugins.estimator.poisson.divergence`).
+``poisson_border`` (``auto``, default: ``adjoint`` for a recipe whose opening, cut by the
+view, is placed by its outline, ``one-sided`` otherwise; or either stencil: see
+:func:`plugins.estimator.poisson.divergence` and :func:`border_for`).
 """
 
 from __future__ import annotations
@@ -108,6 +109,18 @@ def cut_basin_mm(
     lo, hi = placed.min(axis=0), placed.max(axis=0)
     overhang = max(0.0, xmin - lo[0], hi[0] - xmax, ymin - lo[1], hi[1] - ymax)
     return max(CUT_BASIN_MM, float(overhang) + BASIN_MM)
+
+
+def border_for(choice: str, outline_places_cut: bool) -> str:
+    """The Poisson border stencil for the ``poisson_border`` param: ``auto`` is ``adjoint``
+    for an opening that, cut by the view, is placed by its outline, whose walls at the edge
+    of the view the one-sided stencil loses; and ``one-sided`` for a narrow opening placed
+    by ICP (an RCA ring, a USB-C slot), where the shipped CNN, trained on that stencil,
+    loses the last tenth of a millimetre of a ring at the edge with ``adjoint``
+    (development poses; README, "Integration at the edge of the view")."""
+    if choice != "auto":
+        return choice
+    return "adjoint" if outline_places_cut else "one-sided"
 
 
 def _turn_from(a: SE2, b: SE2 | None) -> float | None:
@@ -190,10 +203,13 @@ class Touch2InsertEstimator(Estimator):
         self.model_name = self.calibration.model if self.calibration else p.gradient_model
         self.calibration_file = p.calibration
         weights = p.calibration or p.weights
+        opening = self.recipe.hole.opening_polygon()
+        #: an opening cut by the view is placed by its outline (one wide enough for it)
+        self.outline_places_cut = boundary_fit.mostly_wide(opening)
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
-            p.poisson_border,
+            border_for(p.poisson_border, self.outline_places_cut),
         )
         weights_file = Path(weights) if weights else WEIGHTS_DIR / f"{self.model_name}.npz"
         #: what the model's calibration frames looked like (None: no gate)
@@ -228,9 +244,6 @@ class Touch2InsertEstimator(Estimator):
         # an opening of several pieces: a piece cut by the view is no larger than the whole
         # opening's hull with its lead-in (a background around a finite face is)
         self.max_opening_hull_mm2 = None
-        opening = self.recipe.hole.opening_polygon()
-        #: an opening cut by the view is placed by its outline (one wide enough for it)
-        self.outline_places_cut = boundary_fit.mostly_wide(opening)
         #: turns (deg) under which the drawing nearly repeats, though the part's symmetry
         #: does not allow them: one would score within ``measure_margin`` of the true pose on
         #: a perfect touch, so each the measurement can see (_measurable_twins) is measured
@@ -250,6 +263,7 @@ class Touch2InsertEstimator(Estimator):
             "domain_gate": "on" if self.domain is not None else "off",
             "precision": self.precision,
             "illumination_correction": self.reconstructor.illumination_correction,
+            "poisson_border": self.reconstructor.poisson_border,
         }
         if self.identity is not None:
             c = self.identity
