@@ -147,15 +147,20 @@ def test_the_rj45_wall_on_the_views_edge_is_kept_by_the_default_border(recipes):
 @pytest.mark.parametrize(
     "name,border",
     [("rj45", "adjoint"), ("hdmi_a", "adjoint"), ("m12_a", "adjoint"), ("usb_b", "adjoint"),
-     ("rca", "one-sided"), ("usb_c", "one-sided"), ("lightning", "one-sided")],
+     ("hex_bit", "adjoint"), ("square_drive", "adjoint"), ("rca", "one-sided"),
+     ("usb_c", "one-sided"), ("lightning", "one-sided"), ("audio_jack", "one-sided")],
 )  # fmt: skip
 def test_the_default_border_is_adjoint_where_an_outline_places_the_cut_opening(
     recipes, name, border
 ):
+    """Adjoint for a part with a turn to estimate whose cut opening is placed by its
+    outline; one-sided for a narrow opening placed by ICP and for a round part (the audio
+    jack's opening is placed by its outline, yet round)."""
     recipe = recipes[name]
     auto = Touch2InsertEstimator({}, PluginContext(recipe, 0))
     assert auto.reconstructor.poisson_border == border
-    assert auto.outline_places_cut == (border == "adjoint")
+    if name != "audio_jack":
+        assert auto.outline_places_cut == (border == "adjoint")
     assert auto.health()["poisson_border"] == border
     for choice in ("one-sided", "adjoint"):  # a stencil named in the params is used as is
         chosen = Touch2InsertEstimator({"poisson_border": choice}, PluginContext(recipe, 0))

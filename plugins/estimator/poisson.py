@@ -33,7 +33,8 @@ def divergence(gx: np.ndarray, gy: np.ndarray, border: str = "one-sided") -> np.
     deep across the opening, and its thresholded hole cloud as a fragment (an RJ45 jack
     4.5 mm off, refused; development poses). The estimator's default (``auto``,
     :func:`plugins.estimator.touch2insert.border_for`) takes ``adjoint`` for an opening
-    placed by its outline and ``one-sided`` for a narrow one placed by ICP, because with the
+    placed by its outline (of a part that is not round) and ``one-sided`` for a narrow one
+    placed by ICP, because with the
     shipped CNN ``adjoint`` loses an RCA socket's ring where it reaches the view's bottom
     edge (the cloud stops short of the edge, so the estimate is not flagged cut, and lands
     0.3–0.4 mm off; development poses and the grid); a CNN retrained on ``adjoint`` lost

@@ -38,7 +38,7 @@ class Touch2InsertParams(PluginParams):
     illumination_correction: StrictBool = True  # match each frame's channels to the background
     #: the Poisson divergence at the view's border (plugins/estimator/poisson.py): one-sided
     #: (what the shipped CNN was trained with), adjoint (keeps a wall the edge cuts), or auto:
-    #: adjoint for an opening placed by its outline when the view cuts it, else one-sided
+    #: adjoint for a part that is not round whose cut opening is placed by its outline
     poisson_border: Literal[POISSON_BORDER_CHOICES] = "auto"  # type: ignore[valid-type]
     #: cores to use: with two or more, peg and hole are reconstructed side by side, each with
     #: half of them as torch intra-op threads (faster than one frame on two threads)

@@ -37,8 +37,9 @@ an estimate on a CPU with native bfloat16 (AVX512-BF16, AMX), slower elsewhere, 
 percent less accurate on the development poses), ``illumination_correction`` (default true:
 each frame is brought to its background's brightness before the gradient model, see
 :mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper),
-``poisson_border`` (``auto``, default: ``adjoint`` for a recipe whose opening, cut by the
-view, is placed by its outline, ``one-sided`` otherwise; or either stencil: see
+``poisson_border`` (``auto``, default: ``adjoint`` for a part with a turn to estimate whose
+opening, cut by the view, is placed by its outline, ``one-sided`` otherwise; or either
+stencil: see
 :func:`plugins.estimator.poisson.divergence` and :func:`border_for`).
 """
 
@@ -111,16 +112,18 @@ def cut_basin_mm(
     return max(CUT_BASIN_MM, float(overhang) + BASIN_MM)
 
 
-def border_for(choice: str, outline_places_cut: bool) -> str:
-    """The Poisson border stencil for the ``poisson_border`` param: ``auto`` is ``adjoint``
-    for an opening that, cut by the view, is placed by its outline, whose walls at the edge
-    of the view the one-sided stencil loses; and ``one-sided`` for a narrow opening placed
-    by ICP (an RCA ring, a USB-C slot), where the shipped CNN, trained on that stencil,
-    loses the last tenth of a millimetre of a ring at the edge with ``adjoint``
-    (development poses; README, "Integration at the edge of the view")."""
+def border_for(choice: str, outline_places_cut: bool, round_part: bool) -> str:
+    """The Poisson border stencil for the ``poisson_border`` param. ``auto`` is ``adjoint``
+    for a part with a turn to estimate whose opening, cut by the view, is placed by its
+    outline: the one-sided stencil loses a wall the view's edge cuts, and with it the
+    feature that decides the turn (development poses, edge-lattice 81 and 83, random 77 and
+    85). It is ``one-sided`` for a round part and for a narrow opening placed by ICP: with
+    the shipped CNN, trained on that stencil, ``adjoint`` loses the last tenth of a
+    millimetre of an RCA ring at the view's edge, and it was not measured to help an
+    audio jack (README, "Integration at the edge of the view")."""
     if choice != "auto":
         return choice
-    return "adjoint" if outline_places_cut else "one-sided"
+    return "adjoint" if outline_places_cut and not round_part else "one-sided"
 
 
 def _turn_from(a: SE2, b: SE2 | None) -> float | None:
@@ -209,7 +212,7 @@ class Touch2InsertEstimator(Estimator):
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
-            border_for(p.poisson_border, self.outline_places_cut),
+            border_for(p.poisson_border, self.outline_places_cut, self.recipe.symmetry.round),
         )
         weights_file = Path(weights) if weights else WEIGHTS_DIR / f"{self.model_name}.npz"
         #: what the model's calibration frames looked like (None: no gate)
