@@ -39,8 +39,7 @@ each frame is brought to its background's brightness before the gradient model, 
 :mod:`plugins.estimator.photometric`; false reads the frames as captured, as the paper),
 ``poisson_border`` (``auto``, default: ``adjoint`` for a part with a turn to estimate whose
 opening, cut by the view, is placed by its outline, ``one-sided`` otherwise; or either
-stencil: see
-:func:`plugins.estimator.poisson.divergence` and :func:`border_for`).
+stencil: see :func:`plugins.estimator.poisson.divergence` and :func:`border_for`).
 """
 
 from __future__ import annotations
