@@ -115,6 +115,18 @@ def test_the_outline_basin_is_where_the_part_lands_not_the_frames_origin():
     )
 
 
+def test_an_in_view_landing_is_midway_between_icp_and_the_outline_and_keeps_the_turn():
+    from plugins.estimator.touch2insert import landed_midway
+
+    anchor = np.array([2.0, -1.5])  # the peg cloud's centre, off the frame's origin
+    icp, outline = SE2(0.3, 3.1, 40.0), SE2(0.5, 2.8, 40.6)
+    mid = landed_midway(icp, outline, anchor)
+    assert mid.theta_deg == icp.theta_deg  # the turn is the outline-turned winner's
+    want = 0.5 * (icp.apply(anchor[None])[0] + outline.apply(anchor[None])[0])
+    assert np.allclose(mid.apply(anchor[None])[0], want, atol=1e-12)
+    assert np.allclose(landed_midway(icp, icp, anchor).as_matrix(), icp.as_matrix())
+
+
 def test_a_turn_is_measurable_only_where_it_moves_enough_of_the_outline_for_pixels():
     from cell.geometry import circle, place, rectangle
 

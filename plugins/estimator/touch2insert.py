@@ -138,6 +138,13 @@ def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) ->
     return about @ SE2(0.0, 0.0, turn_deg) @ about.inverse() @ transform
 
 
+def landed_midway(a: SE2, b: SE2, anchor: np.ndarray) -> SE2:
+    """``a``'s turn, landing ``anchor`` (2,), mm, halfway between where ``a`` and ``b`` land
+    it (the mean of two landings whose errors are partly independent)."""
+    shift = 0.5 * (b.apply(anchor[None])[0] - a.apply(anchor[None])[0])
+    return SE2(a.x_mm + float(shift[0]), a.y_mm + float(shift[1]), a.theta_deg)
+
+
 def _same_placement(
     a: SE2, b: SE2, anchor: np.ndarray, symmetry: Symmetry, mm: float = 0.25, deg: float = 5.0
 ) -> bool:
@@ -447,6 +454,16 @@ class Touch2InsertEstimator(Estimator):
         anchor = peg_pts.mean(axis=0)
         return self._outline_refined(transform, masks, anchor, basin, passes=2)
 
+    def _landed_in_view(self, transform: SE2, masks: _TouchMasks, anchor: np.ndarray) -> SE2:
+        """The estimate of an opening in view, wide enough for the outline model: landed
+        halfway between ICP's landing and the outline's (:func:`landed_midway`; two passes,
+        within ``BASIN_MM`` of ``anchor``'s landing, the peg cloud's centre (2,), mm). The
+        filled clouds and the outline err apart (the lattices, the bulge short of the walls),
+        and their mean is the better landing on the development poses (README, "Holes cut
+        by the view")."""
+        outline = self._outline_refined(transform, masks, anchor, BASIN_MM, passes=2)
+        return transform if outline is transform else landed_midway(transform, outline, anchor)
+
     def _turned_at_landing(
         self, winner: SE2, turn_deg: float, masks: _TouchMasks, anchor: np.ndarray
     ) -> SE2:
@@ -651,6 +668,8 @@ class Touch2InsertEstimator(Estimator):
             ambiguous = undecided if rival.close else ambiguous or undecided
             rival_turn = turn if rival.close or turn is not None else rival_turn
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
+        if masks is not None and not cut and self.outline_places_cut:
+            transform = self._landed_in_view(transform, masks, anchor)
         if cut and masks is not None:
             transform, doubt = self._settled_cut(transform, masks, peg_pts, view, ambiguous)
             if doubt is not None:  # what the view left of the opening does not pin the turn
