@@ -155,10 +155,12 @@ def test_the_default_border_is_adjoint_where_an_outline_places_the_cut_opening(
 ):
     """Adjoint for a part with a turn to estimate whose cut opening is placed by its
     outline; one-sided for a narrow opening placed by ICP and for a round part (the audio
-    jack's opening is placed by its outline, yet round)."""
+    jack's opening is placed by its outline, yet round). The same parts, and only they, land
+    an opening in view halfway between ICP and its outline."""
     recipe = recipes[name]
     auto = Touch2InsertEstimator({}, PluginContext(recipe, 0))
     assert auto.reconstructor.poisson_border == border
+    assert auto.lands_midway_in_view == (border == "adjoint")
     if name != "audio_jack":
         assert auto.outline_places_cut == (border == "adjoint")
     assert auto.health()["poisson_border"] == border

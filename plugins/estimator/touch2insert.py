@@ -25,10 +25,12 @@ turned, ``retouch_at_mm`` where a re-touch would see it; ``evidence`` is the mea
 ``opening_cut_by_view`` flags a hole cross-section that reaches the edge of the view (the
 estimate's largest errors are there); such an estimate of an opening wide enough for the
 outline model (:func:`boundary_fit.mostly_wide`) is placed by the outlines inside the view
-alone, since ICP's filled clouds pull the peg toward what is left of the opening; and, for
-a part whose rotation rests on one small feature, it is ambiguous unless measurement rules
-out a turn of ``PINNED_TURN_DEG`` either way, all of whose disagreement lies in the view
-(a key half seen at the view's edge leaves the turn unpinned).
+alone, since ICP's filled clouds pull the peg toward what is left of the opening (in view,
+such an opening of a part that is not round lands halfway between ICP's landing and the
+outline's, :func:`landed_midway`); and, for a part whose rotation rests on one small
+feature, it is ambiguous unless measurement rules out a turn of ``PINNED_TURN_DEG`` either
+way, all of whose disagreement lies in the view (a key half seen at the view's edge leaves
+the turn unpinned).
 Parameters come from the recipe's ``process`` block. Plugin params: ``gradient_model``
 (``cnn`` default, ``mlp``, ``lut``), ``weights`` (a weights file), ``threads`` (the
 cores to use, default 2: the cell PC's two; with two, peg and hole reconstruct in parallel),
@@ -215,6 +217,11 @@ class Touch2InsertEstimator(Estimator):
         opening = self.recipe.hole.opening_polygon()
         #: an opening cut by the view is placed by its outline (one wide enough for it)
         self.outline_places_cut = boundary_fit.mostly_wide(opening)
+        #: an opening in view lands halfway between ICP and its outline (_landed_in_view):
+        #: for a part with a turn to estimate, the set this was measured and chosen on; a
+        #: round part (the audio jack) keeps ICP's landing, as every table of the paper's
+        #: three connectors measured it
+        self.lands_midway_in_view = self.outline_places_cut and not self.recipe.symmetry.round
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
@@ -668,7 +675,7 @@ class Touch2InsertEstimator(Estimator):
             ambiguous = undecided if rival.close else ambiguous or undecided
             rival_turn = turn if rival.close or turn is not None else rival_turn
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
-        if masks is not None and not cut and self.outline_places_cut:
+        if masks is not None and not cut and self.lands_midway_in_view:
             transform = self._landed_in_view(transform, masks, anchor)
         if cut and masks is not None:
             transform, doubt = self._settled_cut(transform, masks, peg_pts, view, ambiguous)
