@@ -217,11 +217,6 @@ class Touch2InsertEstimator(Estimator):
         opening = self.recipe.hole.opening_polygon()
         #: an opening cut by the view is placed by its outline (one wide enough for it)
         self.outline_places_cut = boundary_fit.mostly_wide(opening)
-        #: an opening in view lands halfway between ICP and its outline (_landed_in_view):
-        #: for a part with a turn to estimate, the set this was measured and chosen on; a
-        #: round part (the audio jack) keeps ICP's landing, as every table of the paper's
-        #: three connectors measured it
-        self.lands_midway_in_view = self.outline_places_cut and not self.recipe.symmetry.round
         self.reconstructor = Reconstructor(
             load_model(self.model_name, Path(weights) if weights else None),
             p.illumination_correction,
@@ -271,6 +266,15 @@ class Touch2InsertEstimator(Estimator):
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
+
+    @property
+    def lands_midway_in_view(self) -> bool:
+        """Whether an opening in view lands halfway between ICP and its outline
+        (:meth:`_landed_in_view`): for a part with a turn to estimate whose opening the
+        outline model fits, the set it was measured and chosen on. A round part (the audio
+        jack) keeps ICP's landing, as every table of the paper's three connectors measured
+        it."""
+        return self.outline_places_cut and not self.recipe.symmetry.round
 
     def health(self) -> dict[str, Any]:
         out = {
