@@ -105,8 +105,12 @@ def test_sigkill_at_random_moments_keeps_completed_states(tmp_path):
             assert audit.outcome == "interrupted" and audit.cause.startswith("interrupted in")
             logged = audit.final_state
             in_state = seen[-1]
-            if logged == "idle" and in_state in ("done", "aborted"):
-                continue  # killed after the next cycle opened its log, before its first state
+            if in_state in ("done", "aborted"):
+                # a cycle had ended and the next one opened its log: that log is idle, or has
+                # just entered its first state (fsynced, killed before the print)
+                ended = sum(s in ("done", "aborted") for s in seen)
+                assert len(new) == ended + 1, (i, new, seen[-3:])
+                in_state = "idle"
             # the process was in ``in_state`` (printed once durable) or had just entered a
             # successor whose transition was fsynced before the print
             assert logged == in_state or logged in SUCCESSORS[in_state], (i, logged, seen[-3:])
