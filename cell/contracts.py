@@ -267,6 +267,14 @@ class Robot(Plugin):
     def stop(self) -> None:  # noqa: B027 - optional hook
         """Stop motion immediately (safe state)."""
 
+    def ready_gripper(self) -> str:
+        """Make the empty gripper ready to close, called at the safe height before the
+        descent onto the part, where its fingers are free. A gripper fault that its maker
+        clears by re-activation (which moves the fingers) is cleared here; returns what was
+        done, for the log ("" when nothing was), and raises DeviceError for one it cannot
+        clear."""
+        return ""
+
 
 class Estimator(Plugin):
     """Turns a peg frame and a hole frame into the relative pose."""

@@ -201,6 +201,9 @@ class Cycle:
         self.record.peg = self.p.sensor.capture("peg")
         self.p.logger.frame(self.now(), self.record.peg)
         self.p.robot.move_to(sensor_over_jig, safe_z)
+        cleared = self.p.robot.ready_gripper()  # at the safe height: the fingers are free
+        if cleared:
+            self.p.logger.event(self.now(), "warning", cleared)
         grip = jig @ f.T_p_ee.to_se2()
         self.p.robot.move_to(grip, 0.0)
         if not self.p.robot.grasp():

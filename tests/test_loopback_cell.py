@@ -147,3 +147,46 @@ def test_doctor_names_each_device_that_does_not_answer(tmp_path):
         assert fragment in text, text
     assert text.count("no answer to 10 NULL packets") == 1, text  # said once, not three times
     assert "WARN" not in proc.stdout + proc.stderr  # no OpenCV log line leaks into the report
+
+
+def _fault_gripper_after_the_peg_touch(runner, code: int) -> None:
+    """Raise gFLT ``code`` on the gripper simulator once the peg touch is captured, after the
+    cycle's health check and before the grasp (as a second without traffic would)."""
+    capture = runner.sensor.capture
+
+    def capture_then_fault(kind):
+        frame = capture(kind)
+        if kind == "peg":
+            runner.environment.gripper.fault = code
+        return frame
+
+    runner.sensor.capture = capture_then_fault
+
+
+def test_a_gripper_fault_after_the_health_check_is_cleared_at_the_safe_height(tmp_path):
+    from cell.logs.read import read_log
+
+    runner = Runner(CONNECTORS / "usb_c.yaml", loopback_cell(tmp_path), seed=2, log_dir=tmp_path)
+    try:
+        _fault_gripper_after_the_peg_touch(runner, 0x09)
+        result = runner.run_cycle(0)
+        fault_after = runner.environment.gripper.fault
+    finally:
+        runner.close()
+    assert result.outcome == "success", result.cause
+    assert fault_after == 0
+    messages = [m.data for m in read_log(result.log).topic("/cell/log")]
+    assert any(b"fault 0x9" in m and b"cleared by re-activation" in m for m in messages)
+
+
+def test_a_gripper_fault_re_activation_does_not_clear_fails_the_grasp_naming_it(tmp_path):
+    runner = Runner(CONNECTORS / "usb_c.yaml", loopback_cell(tmp_path), seed=2, log_dir=tmp_path)
+    try:
+        _fault_gripper_after_the_peg_touch(runner, 0x0C)  # internal fault: the sim keeps it
+        result = runner.run_cycle(0)
+        grasped = runner.robot._holding
+    finally:
+        runner.close()
+    assert result.outcome == "failed" and result.failed_state == "grasp_from_jig", result.cause
+    assert "gripper fault 0xc" in result.cause, result.cause
+    assert not grasped

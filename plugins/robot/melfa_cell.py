@@ -357,6 +357,21 @@ class MelfaCellRobot(Robot):
         self._last_grip_poll = time.monotonic()
         return self._holding
 
+    def ready_gripper(self) -> str:
+        """Clear a major fault of the empty 2F by re-activation (the manual's reset for
+        gFLT ≥ 0x08, e.g. 0x9 after a second without traffic), at the safe height where the
+        fingers may open and close; a fault that re-activation does not clear raises."""
+        if self._holding:
+            return ""
+        st = self._call("gripper", self.gripper.status, False)
+        if st.fault < 0x08:
+            return ""
+        self._call("gripper", self.gripper.activate)
+        return (
+            f"melfa gripper: fault {st.fault:#x} ({st.fault_text()}) cleared by re-activation "
+            "at the safe height before the grasp"
+        )
+
     def release(self) -> None:
         self._holding = False
         self._call("gripper", self.gripper.release)
