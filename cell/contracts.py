@@ -228,6 +228,13 @@ class TactileSensor(Plugin):
         without connecting (``cell estimate`` gives image files this scale); None if not."""
         return None
 
+    @classmethod
+    def frame_size_px(cls, params: dict[str, Any]) -> tuple[int, int] | None:
+        """The (height, width) in pixels of this sensor's frames with ``params``: the size at
+        which :meth:`frame_scale_mm` holds (an image file of another size is another scale);
+        None if not known without connecting."""
+        return None
+
 
 class Robot(Plugin):
     """The arm, its gripper and its wrist force/torque sensor; planar poses plus height.

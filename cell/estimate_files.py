@@ -75,6 +75,20 @@ def frame_scale(cell: CellConfig, calibration: Path | None, given: float | None)
     return scale, f"sensor {cell.sensor.plugin}"
 
 
+def check_sensor_size(cell: CellConfig, path: Path, shape: tuple[int, int], scale: float):
+    """Refuse frames of another size than the cell's sensor gives: its pixel size holds at
+    its own frame size only (a 640×480 recording of the same view is half the pixel size,
+    and every millimetre of the estimate would be twice what it should be)."""
+    sensor = registry.load("sensor", cell.sensor.plugin)
+    size = sensor.frame_size_px(dict(cell.sensor.params))
+    if size is not None and tuple(shape) != tuple(size):
+        raise TactileImageError(
+            f"{path}: {shape[1]}×{shape[0]} px, but the {cell.sensor.plugin} sensor's frames are "
+            f"{size[1]}×{size[0]} px at {scale:g} mm/px: give --mm-per-pixel for these frames, "
+            "or crop and resize them as the sensor does"
+        )
+
+
 def estimator_settings(cell: CellConfig, calibration: Path | None) -> tuple[str, dict]:
     """The estimator plugin and params to use: the cell's, on ``calibration`` if given."""
     params = dict(cell.estimator.params)
@@ -118,6 +132,8 @@ def estimate_files(
         sizes = ", ".join(f"{p} {f.image.shape[1]}×{f.image.shape[0]}"
                           for p, f in zip(paths, frames, strict=True))  # fmt: skip
         raise TactileImageError(f"the three frames must be one size: {sizes}")
+    if scale_from.startswith("sensor "):
+        check_sensor_size(cell, peg, frames[0].image.shape[:2], scale)
     name, params = estimator_settings(cell, calibration)
     own = estimator is None  # built here, closed here; a caller's is reused as it is
     if estimator is None:

@@ -433,6 +433,14 @@ class ConnectorRecipe(StrictModel):
                     f"{label} ({maxx - minx:.2f} × {maxy - miny:.2f} mm) is larger than the "
                     f"sensor's field of view ({fov_w} × {fov_h} mm)"
                 )
+            reach_x, reach_y = max(-minx, maxx), max(-miny, maxy)
+            if reach_x > fov_w / 2 or reach_y > fov_h / 2:
+                raise ValueError(
+                    f"{label} reaches {reach_x:.2f} mm along x and {reach_y:.2f} mm along y "
+                    f"from the part's origin, but a touch is centred on it and sees "
+                    f"±{fov_w / 2:g} × ±{fov_h / 2:g} mm: draw the cross-section about the "
+                    "part's axis"
+                )
         if not opening.buffer(1e-6).contains(peg):
             raise ValueError(
                 "peg.outline does not fit inside hole.opening (peg larger than hole or "

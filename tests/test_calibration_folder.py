@@ -81,3 +81,13 @@ def test_a_press_of_another_size_than_the_background_is_refused(tmp_path, rng):
     cv2.imwrite(str(tmp_path / "4.000mm" / "1" / "gelsight.png"), np.zeros((20, 32, 3), np.uint8))
     with pytest.raises(CalibrationDataError, match=r"4\.000mm/1/gelsight.png: 32×20 px"):
         read_folder(tmp_path)
+
+
+def test_a_grey_press_is_refused_naming_it(tmp_path, rng):
+    import cv2
+
+    _folder(tmp_path, rng)
+    grey = np.repeat(rng.integers(0, 256, (24, 32, 1), dtype=np.uint8), 3, axis=2)
+    cv2.imwrite(str(tmp_path / "4.000mm" / "2" / "gelsight.png"), grey)
+    with pytest.raises(CalibrationDataError, match=r"4\.000mm/2/gelsight.png: a grey image"):
+        read_folder(tmp_path)

@@ -93,6 +93,42 @@ def test_frames_of_different_sizes_are_refused(logged_frames_as_files, tmp_path)
     assert "small.png 320×200" in result.output
 
 
+def _written(files, folder, change) -> dict:
+    """The three frames, each passed through ``change`` (BGR image -> BGR image), as files."""
+    out = {}
+    for kind, path in files.items():
+        out[kind] = folder / f"{kind}.png"
+        cv2.imwrite(str(out[kind]), change(cv2.imread(str(path))))
+    return out
+
+
+def test_frames_of_another_size_than_the_sensors_are_refused_unless_scaled(
+    logged_frames_as_files, tmp_path
+):
+    files, logged = logged_frames_as_files
+    big = _written(files, tmp_path, lambda im: cv2.resize(im, (640, 480)))  # same view, 2× px
+    result = _estimate(big)
+    assert result.exit_code == 2, result.output
+    assert "peg.png: 640×480 px" in result.output and "320×240 px at 0.059" in result.output
+    assert "--mm-per-pixel" in result.output
+    result = _estimate(big, "--mm-per-pixel", str(18.88 / 640), "--json")
+    assert result.exit_code in (0, 1), result.output
+    doc = json.loads(result.stdout)  # the same hole, at the frames' own pixel size
+    found, truth = doc["T_sp_sh"], logged["T_sp_sh"]
+    assert abs(found["x_mm"] - truth["x_mm"]) < 0.1 and abs(found["y_mm"] - truth["y_mm"]) < 0.1
+
+
+def test_grey_frames_are_refused_naming_them(logged_frames_as_files, tmp_path):
+    files, _ = logged_frames_as_files
+    grey = _written(files, tmp_path, lambda im: cv2.cvtColor(im, cv2.COLOR_BGR2GRAY))
+    result = _estimate(grey)
+    assert result.exit_code == 2, result.output
+    assert "the peg, hole, background frames are grey" in result.output
+    only_hole = {**files, "hole": grey["hole"]}
+    result = _estimate(only_hole)
+    assert result.exit_code == 2 and "the hole frame is grey" in result.output
+
+
 def test_a_session_the_camera_recorded_replays_to_the_logged_estimate(
     logged_frames_as_files, tmp_path, recipes
 ):

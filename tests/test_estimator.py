@@ -394,7 +394,7 @@ def test_prepared_background_is_not_reconstructed_again_and_changes_nothing(reci
     assert np.array_equal(prepared.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
     # a frame that cannot be a background fails the estimate it is given to, named; a
     # failed prepare() does not fail an estimate on another background
-    bad = TactileFrame(np.zeros((8, 8, 3), np.uint8), MM_PER_PIXEL, 0.0)
+    bad = TactileFrame(np.full((8, 8, 3), (200, 100, 50), np.uint8), MM_PER_PIXEL, 0.0)
     estimator.prepare(bad)
     again = estimator.estimate(peg, hole, bg)
     assert np.array_equal(again.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())

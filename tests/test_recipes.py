@@ -65,6 +65,16 @@ BAD_RECIPES = [
         ),
         ["larger than the sensor's field of view"],
     ),
+    (
+        "drawn away from the part's origin",
+        lambda d: (
+            d["peg"]["outline"].update(center_mm=[8.0, 0.0]),
+            d["hole"]["opening"].update(center_mm=[8.0, 0.0]),
+            d["peg"].pop("features", None),
+            d["hole"].pop("features", None),
+        ),
+        ["peg.outline reaches 12.", "a touch is centred on it", "about the part's axis"],
+    ),
     ("bad symmetry", lambda d: d.update(symmetry_deg=70), ["symmetry_deg", "divides 360"]),
     (
         "symmetry disagrees with the drawing",

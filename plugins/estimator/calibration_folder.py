@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from cell.errors import CellError
+from plugins.estimator.photometric import is_grey
 
 CATALOG = "catalog.csv"
 BACKGROUND = "background.png"
@@ -73,6 +74,11 @@ def read_image(path: Path, shape: tuple[int, ...] | None = None) -> np.ndarray:
         raise CalibrationDataError(
             f"{path}: {image.shape[1]}×{image.shape[0]} px, the background is "
             f"{shape[1]}×{shape[0]}: every press must be the background's size"
+        )
+    if is_grey(image):
+        raise CalibrationDataError(
+            f"{path}: a grey image (the colour channels equal): a GelSight frame's colours "
+            "carry the slopes the calibration learns; record colour frames"
         )
     return np.ascontiguousarray(image[:, :, ::-1])
 

@@ -26,6 +26,22 @@ GAIN_RANGE = (0.5, 2.0)
 STEP = 2
 
 
+#: grey levels two colour channels must differ by, on a pixel, to count as colour
+GREY_TOLERANCE = 2
+#: the share of pixels that must show colour for a frame to be a colour frame
+MIN_COLOUR_SHARE = 0.01
+
+
+def is_grey(image: np.ndarray) -> bool:
+    """Whether a uint8 (H, W, 3) frame is grey: its three channels (nearly) equal on all
+    but :data:`MIN_COLOUR_SHARE` of its pixels. A GelSight frame's colours carry the slopes
+    (each LED colour lights the gel from its own side); a grey one, from a camera in a mono
+    or Y-only format or a converted file, has lost them."""
+    px = image[::STEP, ::STEP].reshape(-1, 3).astype(np.int16)
+    spread = px.max(axis=1) - px.min(axis=1)
+    return float(np.mean(spread > GREY_TOLERANCE)) < MIN_COLOUR_SHARE
+
+
 def channel_gains(image: np.ndarray, background: np.ndarray) -> np.ndarray:
     """Per-channel gain (3,) of ``image`` against ``background`` (both uint8 (H, W, 3)): the
     median of their ratio over the pixels where the background is brighter than

@@ -65,7 +65,7 @@ from cell.symmetry import Symmetry, near_twin_turns
 from plugins.estimator import boundary_fit, discriminate, filtering
 from plugins.estimator.domain_gate import domain_problems, model_domain
 from plugins.estimator.gradient_models import WEIGHTS_DIR, load_model
-from plugins.estimator.photometric import match_illumination
+from plugins.estimator.photometric import is_grey, match_illumination
 from plugins.estimator.reconstruction import Reconstructor
 from plugins.estimator.registration import (
     CloudGrids,
@@ -178,6 +178,17 @@ def _require_points(peg_pts: np.ndarray, hole_pts: np.ndarray, least: int = 10) 
         raise EstimationError(f"only {len(peg_pts)} peg points above the height threshold")
     if len(hole_pts) < least:
         raise EstimationError(f"only {len(hole_pts)} hole points left after filtering")
+
+
+def _check_colour(*frames: TactileFrame) -> None:
+    """Refuse grey frames (:func:`plugins.estimator.photometric.is_grey`), naming which."""
+    grey = [f.kind or "background" for f in frames if is_grey(f.image)]
+    if grey:
+        raise EstimationError(
+            f"the {', '.join(grey)} frame{'s are' if len(grey) > 1 else ' is'} grey (the colour "
+            "channels equal): a GelSight frame's colours carry the surface's slopes; record "
+            "colour frames (the camera's colour format, not mono or Y only)"
+        )
 
 
 @dataclass(frozen=True)
@@ -596,6 +607,7 @@ class Touch2InsertEstimator(Estimator):
         if background is None:
             raise EstimationError("touch2insert needs the sensor's no-contact background frame")
         self._check_scale(peg, hole, background)
+        _check_colour(peg, hole, background)
         self._check_domain(peg, hole, background)
         t0 = time.perf_counter()
         clouds = self.filtered_clouds(peg, hole, background)

@@ -69,6 +69,10 @@ class GelSightMini(TactileSensor):
     def frame_scale_mm(cls, params: dict[str, Any]) -> float | None:
         return parse_params("gelsight_mini", GelSightMiniParams, params).mm_per_pixel
 
+    @classmethod
+    def frame_size_px(cls, params: dict[str, Any]) -> tuple[int, int] | None:
+        return HEIGHT_PX, WIDTH_PX  # every frame is cropped and resized to it
+
     def __init__(self, params: dict[str, Any], context: PluginContext):
         p = parse_params("gelsight_mini", GelSightMiniParams, params)
         self.source_spec = p.source

@@ -174,6 +174,10 @@ class TaximSensor(TactileSensor):
     def frame_scale_mm(cls, params: dict[str, Any]) -> float | None:
         return MM_PER_PIXEL
 
+    @classmethod
+    def frame_size_px(cls, params: dict[str, Any]) -> tuple[int, int] | None:
+        return HEIGHT_PX, WIDTH_PX
+
     @property
     def world(self):
         """The simulated world of the current cycle."""
