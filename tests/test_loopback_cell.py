@@ -190,3 +190,31 @@ def test_a_gripper_fault_re_activation_does_not_clear_fails_the_grasp_naming_it(
     assert result.outcome == "failed" and result.failed_state == "grasp_from_jig", result.cause
     assert "gripper fault 0xc" in result.cause, result.cause
     assert not grasped
+
+
+def _insert_with_ft_drift(tmp_path, fz_offset_n: float):
+    from cell.logs.read import read_log
+
+    runner = Runner(CONNECTORS / "usb_c.yaml", loopback_cell(tmp_path), seed=4, log_dir=tmp_path)
+    try:
+        runner.environment.ft300.offset = (0.0, 0.0, fz_offset_n, 0.0, 0.0, 0.0)
+        result = runner.run_cycle(0)
+        limit = runner.recipe.process.force_limit_n
+    finally:
+        runner.close()
+    wrench = [m.json() for m in read_log(result.log).topic("/robot/wrench")]
+    return result, wrench, limit
+
+
+def test_a_drifted_wrist_sensor_is_tared_in_free_air_before_the_insertion(tmp_path):
+    result, wrench, _ = _insert_with_ft_drift(tmp_path, 4.0)
+    assert result.outcome == "success", result.cause
+    assert wrench and abs(wrench[0]["fz"]) < 0.5  # the 4 N drift is gone from what is judged
+
+
+def test_a_free_air_force_beyond_half_the_limit_refuses_the_insertion(tmp_path):
+    result, wrench, limit = _insert_with_ft_drift(tmp_path, -15.0)
+    assert -15.0 < -0.5 * limit  # the drift this test injects is beyond the tare's bound
+    assert result.outcome == "failed" and result.failed_state == "stiffness_insert"
+    assert "Fz -15.0 N with the peg in free air" in result.cause, result.cause
+    assert "needs zeroing" in result.cause and not wrench  # nothing was pushed

@@ -14,7 +14,10 @@ Insertion is an admittance loop at the controller's cycle on the wrist wrench:
 ``v_z = v · clip(1 − Fz / F_push, −1, 1)`` (F_push = ``push_fraction`` × the recipe's force
 limit) and a lateral compliance ``x = x₀ + Fx / k`` (k: the recipe's lateral stiffness). It
 succeeds at the recipe's stroke (hole chamfer + insertion depth), fails on the force limit,
-on a stall, or on a timeout.
+on a stall, or on a timeout. Before it starts, at the pre-insert height with the peg in free
+air, the wrist wrench is tared (``TARE_SAMPLES`` reads averaged and subtracted from every
+read of the loop: the sensor's drift and the peg's weight); a free-air Fz beyond
+``TARE_LIMIT_SHARE`` of the force limit refuses the insertion instead.
 
 Faults: every device call has a timeout; failures raise DeviceError / DeviceTimeoutError /
 GraspLostError, which the state machine maps to the safe state. A device that failed is
@@ -39,6 +42,17 @@ from plugins.devices.ati_netcan import AtiNetCan
 from plugins.devices.melfa_mxt import CYCLE_S, MelfaRealtime
 from plugins.devices.robotiq_ft300 import RobotiqFT300
 from plugins.devices.robotiq_gripper import RobotiqGripper
+
+#: wrist wrench reads averaged for the tare before each insertion
+TARE_SAMPLES = 10
+#: a free-air Fz beyond this share of the recipe's force limit is no tare (module doc)
+TARE_LIMIT_SHARE = 0.5
+
+
+def tared(w: Wrench, tare: Wrench) -> Wrench:
+    """``w`` less ``tare`` on every axis (N, N·mm), at ``w``'s stamp."""
+    return Wrench(w.stamp_s, w.fx - tare.fx, w.fy - tare.fy, w.fz - tare.fz,
+                  w.tx - tare.tx, w.ty - tare.ty, w.tz - tare.tz)  # fmt: skip
 
 
 class GripperParams(PluginParams):
@@ -380,6 +394,23 @@ class MelfaCellRobot(Robot):
         self._wrench = self._call("ft_sensor", self.ft.wrench)
         return self._wrench
 
+    def _tare(self, force_limit_n: float) -> Wrench:
+        """The wrist wrench with the peg held in free air, the mean of ``TARE_SAMPLES``
+        reads: what the insertion subtracts (the sensor's drift, the peg's weight). Raises
+        when its Fz is beyond ``TARE_LIMIT_SHARE`` of the force limit: something touches the
+        peg, or the sensor needs zeroing, and either would falsify every force the insertion
+        judges (a −15 N drift would let it push 35 N into a jam under a 20 N limit)."""
+        reads = [self.wrench() for _ in range(TARE_SAMPLES)]
+        axes = ("fx", "fy", "fz", "tx", "ty", "tz")
+        tare = Wrench(0.0, *(float(np.mean([getattr(r, a) for r in reads])) for a in axes))
+        if abs(tare.fz) > TARE_LIMIT_SHARE * force_limit_n:
+            raise DeviceError(
+                f"melfa ft_sensor: Fz {tare.fz:.1f} N with the peg in free air before the "
+                f"insertion, beyond {TARE_LIMIT_SHARE:.0%} of the {force_limit_n:.1f} N force "
+                "limit: something touches the peg, or the sensor needs zeroing"
+            )
+        return tare
+
     # ---------------------------------------------------------------- insertion
     def stiffness_insert(self, recipe) -> InsertionResult:
         """The admittance insertion of the module doc, one MOVE per controller cycle.
@@ -395,6 +426,7 @@ class MelfaCellRobot(Robot):
         stroke += proc.insertion_depth_mm
         f_push = self.push_fraction * proc.force_limit_n
         k_lateral = proc.lateral_stiffness_n_per_mm  # N/mm, the recipe's
+        tare = self._tare(proc.force_limit_n)  # at the pre-insert height: the peg in free air
         start = self._current()
         cmd = start.copy()
         trace: list[Wrench] = []
@@ -406,7 +438,8 @@ class MelfaCellRobot(Robot):
             success: bool, cause: str, depth: float, estop=False, at_limit=False
         ) -> InsertionResult:
             self.stop()
-            detail = {"stroke_mm": stroke, "push_force_n": f_push, "samples": len(trace)}
+            detail = {"stroke_mm": stroke, "push_force_n": f_push, "samples": len(trace),
+                      "ft_tare_fz_n": tare.fz}  # fmt: skip
             return InsertionResult(success, cause, depth, max_force, trace, detail, estop, at_limit)
 
         while True:
@@ -415,7 +448,7 @@ class MelfaCellRobot(Robot):
                 depth = -(self._pose[2] - self.surface_z_mm)
                 cause = f"emergency stop at {depth:.2f} mm: {req.reason} ({req.source})"
                 return result(False, cause, depth, estop=True)
-            w = self.wrench()
+            w = tared(self.wrench(), tare)
             self._poll_gripper()
             now = time.monotonic()
             depth = -(self._pose[2] - self.surface_z_mm)

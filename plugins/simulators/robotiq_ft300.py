@@ -26,6 +26,8 @@ class FT300Simulator(PtyDevice):
         self.wrench = (1.5, -2.0, 9.81, 0.1, -0.2, 0.05)  # N and N·m
         self.wrench_source = wrench_source  # loopback: (N, N·mm) from the shared world
         self.mode = "ok"
+        #: added to every frame (N, N·m): a sensor's zero drift, as a test injects it
+        self.offset = (0.0,) * 6
         self.streaming = False
         self.received = b""
         self.period = 1.0 / rate_hz
@@ -56,6 +58,7 @@ class FT300Simulator(PtyDevice):
                     if self.wrench_source is not None:
                         fx, fy, fz, tx, ty, tz = self.wrench_source()
                         wrench = (fx, fy, fz, tx / 1000.0, ty / 1000.0, tz / 1000.0)
+                    wrench = tuple(v + o for v, o in zip(wrench, self.offset, strict=True))
                     # the sensor saturates at its int16 range (±327 N, ±32 N·m)
                     lim = (327.0, 327.0, 327.0, 32.7, 32.7, 32.7)
                     frame = encode_frame(
