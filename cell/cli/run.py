@@ -28,6 +28,8 @@ def _cycle_line(res) -> str:
     """One cycle as ``cell run`` prints it: outcome, error against the truth, time, cause."""
     e = res.error
     err_txt = f"err {e['trans_mm']:.3f} mm {e['rot_deg']:.2f}°" if e else "err n/a"
+    if e and res.outcome != "success" and res.failed_state == "estimate":
+        err_txt += " refused"  # the error of the estimate the cell refused, never acted on
     colour = "green" if res.outcome == "success" else "red"
     return (
         f"cycle {res.cycle:3d}  [{colour}]{res.outcome:7s}[/]  {err_txt:24s} "
