@@ -814,6 +814,21 @@ def from_text(text: bytes | str, source: str, model: type[StrictModel]) -> Any:
     return _validate(_parse_yaml(text, source), source, model)
 
 
+def check_cell_for_recipe(
+    cell: CellConfig, cell_path: str | Path, recipe: ConnectorRecipe, recipe_path: str | Path
+) -> None:
+    """Refuse a cell and a recipe that cannot run together, naming both fields: the arm
+    travels sideways at the cell's safe height, so it must lie above the recipe's approach
+    height (the peg would otherwise cross the housing below the height it approaches from)."""
+    safe, approach = cell.frames.safe_height_mm, recipe.process.approach_height_mm
+    if safe <= approach:
+        raise RecipeError(
+            f"{cell_path}: frames.safe_height_mm ({safe:g} mm) must be above "
+            f"{recipe_path}: process.approach_height_mm ({approach:g} mm): the arm travels "
+            "sideways at the safe height"
+        )
+
+
 def load_recipe(path: str | Path) -> ConnectorRecipe:
     """Load and validate a connector recipe; raises :class:`RecipeError`."""
     return _load_model(path, ConnectorRecipe)

@@ -26,7 +26,13 @@ from cell.geometry import pose_error
 from cell.locate import locate
 from cell.logs import index as logindex
 from cell.logs.summary import summary_of_cycle
-from cell.recipe import CellConfig, ConnectorRecipe, load_cell, load_recipe
+from cell.recipe import (
+    CellConfig,
+    ConnectorRecipe,
+    check_cell_for_recipe,
+    load_cell,
+    load_recipe,
+)
 from cell.sequence import Cycle, Plugins
 from cell.world import SimWorld
 
@@ -102,6 +108,7 @@ class Runner:
         self.recipe_path, self.cell_path = resolve_recipe(recipe_path), resolve_cell(cell_path)
         self.recipe: ConnectorRecipe = load_recipe(self.recipe_path)
         self.cell: CellConfig = load_cell(self.cell_path)
+        check_cell_for_recipe(self.cell, self.cell_path, self.recipe, self.recipe_path)
         if estimator:
             self.cell = self.cell.model_copy(
                 update={

@@ -206,3 +206,19 @@ def test_hostile_yaml_is_refused_in_one_short_message(tmp_path, raw, fragment):
         load_recipe(path)
     assert fragment in str(err.value) and len(str(err.value)) < 600, str(err.value)
     assert str(path) in str(err.value)
+
+
+def test_a_safe_height_below_the_recipes_approach_height_is_refused_naming_both(tmp_path):
+    from cell.runner import Runner
+    from tests.helpers import recipe_copy, write_yaml
+
+    cell = yaml.safe_load(SIM_CELL.read_text())
+    cell["frames"]["safe_height_mm"] = 8.0
+    cell_path = write_yaml(tmp_path / "low.yaml", cell)
+    recipe = recipe_copy(tmp_path, approach_height_mm=10.0)
+    with pytest.raises(RecipeError) as err:
+        Runner(recipe, cell_path, log_dir=tmp_path / "logs")
+    message = str(err.value)
+    assert "low.yaml: frames.safe_height_mm (8 mm) must be above" in message
+    assert "usb_c.yaml: process.approach_height_mm (10 mm)" in message
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
