@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from bench.datasets import POSE_SETS, touch_dataset
 from bench.evaluation import t2i_estimator
@@ -20,6 +21,7 @@ from cell.contracts import PluginContext
 from cell.errors import PluginError
 from cell.geometry import SE2, pose_error
 from cell.touch_policy import retouch_reason
+from plugins.estimator.registration import shift_in_view
 from plugins.estimator.touch2insert import Touch2InsertEstimator, turned_about_landing
 
 
@@ -187,3 +189,46 @@ def test_a_cut_opening_pulled_further_than_two_mm_is_still_placed_by_its_outline
     est = t2i_estimator(recipe, "cnn").estimate(peg, hole, ds.background())
     trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and trans < 0.3 and rot < 1.0
+
+
+def test_a_round_cut_opening_placed_by_icp_lands_on_what_the_view_shows(recipes, monkeypatch):
+    """An RCA socket 3.9 mm off centre toward the view's bottom edge (development pose
+    edge-lattice 81 no. 5, another noise seed): its ring runs 1 mm beyond the view and the
+    integration bends what is left near the edge. ICP of the whole peg cloud lands the part
+    0.6 mm toward the view's centre; matched only 3 mm inside the view it lands on the
+    pin and the arc in view."""
+    import plugins.estimator.touch2insert as t2i
+
+    recipe, pose = recipes["rca"], EDGE_LATTICE[5]
+    est = _estimate(recipe, pose, 82)
+    assert est.opening_cut_by_view and pose_error(est.T_sp_sh, pose, recipe.symmetry)[0] < 0.1
+    monkeypatch.setattr(t2i, "ROUND_CUT_INSET_MM", 1e9)  # no peg point inside: ICP's landing
+    whole = _estimate(recipe, pose, 82)
+    assert pose_error(whole.T_sp_sh, pose, recipe.symmetry)[0] > 0.4
+
+
+def _ring(centre: tuple[float, float], outer: float, inner: float, seed: int) -> np.ndarray:
+    """A filled ring of 3000 seeded random points (mm): no lattice for ICP to snap onto."""
+    rng = np.random.default_rng(seed)
+    r = np.sqrt(rng.uniform(inner**2, outer**2, 3000))
+    a = rng.uniform(0.0, 2 * np.pi, 3000)
+    return np.column_stack([r * np.cos(a), r * np.sin(a)]) + np.asarray(centre)
+
+
+def test_the_shift_in_view_matches_only_peg_points_inside_the_inset():
+    """A ring cut by the view's bottom edge whose last 2 mm are bent inward (as the
+    integration bends a cut wall): matched 3 mm inside the view, the peg ring lands on the
+    true centre from ICP's pulled landing (matched up to the edge it does not); with too
+    few points inside, the start is kept."""
+    view = (-9.4, 9.4, -7.0, 7.0)
+    hole = _ring((0.0, -5.5), 4.0, 3.0, 1)
+    hole = hole[hole[:, 1] > view[2]]
+    bent = hole[:, 1] < view[2] + 2.0
+    hole[bent, 1] += 0.3
+    peg = _ring((0.0, 0.0), 4.0, 3.0, 2)
+    start = SE2(0.1, -5.0, 0.0)  # pulled toward the view's centre
+    moved = shift_in_view(peg, hole, cKDTree(hole), start, view, 3.0)
+    assert abs(moved.x_mm) < 0.02 and abs(moved.y_mm + 5.5) < 0.03 and moved.theta_deg == 0.0
+    edge_too = shift_in_view(peg, hole, cKDTree(hole), start, view, 0.0)
+    assert abs(edge_too.y_mm + 5.5) > 0.1  # the bent edge pulls the ring inward
+    assert shift_in_view(peg, hole, cKDTree(hole), start, view, 6.9) is start

@@ -113,6 +113,42 @@ def icp_2d(
     return m, rms
 
 
+def shift_in_view(
+    peg: np.ndarray,
+    hole: np.ndarray,
+    hole_tree: cKDTree,
+    start: SE2,
+    view_mm: tuple[float, float, float, float],
+    inset_mm: float,
+    max_iterations: int = 50,
+    tolerance_mm: float = 1e-5,
+) -> SE2:
+    """``start`` (peg → hole) moved, translation only, by ICP of the peg cloud (N, 2), mm,
+    onto a hole cloud (M, 2) cut by the view ``(xmin, xmax, ymin, ymax)``, mm, matching only
+    the peg points that land at least ``inset_mm`` inside the view. For a round part, whose
+    arc left in view pins the centre: a peg point landing beyond the view has its partner
+    outside what the touch saw, and one near the edge a partner bent by the integration's
+    border, and either pulls the cloud toward the view's centre. ``start`` when fewer than a
+    tenth of the points land inside."""
+    xmin, xmax, ymin, ymax = view_mm
+    moved = start.apply(peg)
+    shift = np.zeros(2)
+    for _ in range(max_iterations):
+        placed = moved + shift
+        inside = (
+            (placed[:, 0] > xmin + inset_mm) & (placed[:, 0] < xmax - inset_mm)
+            & (placed[:, 1] > ymin + inset_mm) & (placed[:, 1] < ymax - inset_mm)
+        )  # fmt: skip
+        if inside.sum() < max(3, len(peg) // 10):
+            return start
+        _, idx = hole_tree.query(placed[inside])
+        step = (hole[idx] - placed[inside]).mean(axis=0)
+        shift = shift + step
+        if float(np.hypot(*step)) < tolerance_mm:
+            break
+    return SE2(start.x_mm + float(shift[0]), start.y_mm + float(shift[1]), start.theta_deg)
+
+
 class GridNearest:
     """Nearest-neighbour look-up of a 2-D cloud on a fine grid (a distance transform).
 

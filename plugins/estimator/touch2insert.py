@@ -73,6 +73,7 @@ from plugins.estimator.registration import (
     inlier_ratio,
     margin_to_rival,
     multi_start_icp,
+    shift_in_view,
 )
 from plugins.estimator.settings import Touch2InsertParams
 from plugins.sensor.heightmap import pixel_to_mm
@@ -98,6 +99,13 @@ CUT_BASIN_MM = 2.0
 #: not resolve a 10° turn of a small hexagon or square (every cut hex_bit and square_drive
 #: estimate of the development poses, random seed 77, would have been refused)
 PINNED_TURN_DEG = 10.0
+#: mm a peg point must land inside the hole touch's view to count when a round part's cut
+#: opening placed by ICP is moved onto what the view shows (:func:`shift_in_view`): the
+#: integration bends a cut wall for millimetres in from the edge. Chosen on development
+#: poses (rca one-touch mean, edge-lattice 81 / random 77: 0.203 / 0.149 mm without it;
+#: 0.121 / 0.127 at 2 mm, 0.098 / 0.116 at 3 mm, 0.111 / 0.116 at 4 mm), confirmed on
+#: edge-lattice 83 / random 85 (0.205 / 0.181 → 0.095 / 0.127 mm)
+ROUND_CUT_INSET_MM = 3.0
 
 
 def cut_basin_mm(
@@ -691,6 +699,10 @@ class Touch2InsertEstimator(Estimator):
             ambiguous = undecided if rival.close else ambiguous or undecided
             rival_turn = turn if rival.close or turn is not None else rival_turn
         cut = view is not None and filtering.reaches_view_border(hole_pts, view)
+        if cut and self.recipe.symmetry.round and not self.outline_places_cut:
+            transform = shift_in_view(
+                peg_pts, hole_pts, cKDTree(hole_pts), transform, view, ROUND_CUT_INSET_MM
+            )
         if masks is not None and not cut and self.lands_midway_in_view:
             transform = self._landed_in_view(transform, masks, anchor)
         if cut and masks is not None:
