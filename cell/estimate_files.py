@@ -61,29 +61,32 @@ def read_frame(path: Path, kind: str | None, mm_per_pixel: float) -> TactileFram
 
 
 def frame_scale(cell: CellConfig, calibration: Path | None, given: float | None):
-    """``(mm per pixel, where it came from)``; an error when nothing says."""
+    """``(mm per pixel, where it came from, frame size (H, W) px it holds at or None)``; an
+    error when nothing says. The size is the cell's sensor's, when the scale is its own."""
     if given is not None:
-        return given, "given"
+        return given, "given", None
     if calibration is not None:
-        return read_identity(calibration).mm_per_pixel, "calibration"
+        return read_identity(calibration).mm_per_pixel, "calibration", None
     sensor = registry.load("sensor", cell.sensor.plugin)
-    scale = sensor.frame_scale_mm(dict(cell.sensor.params))
+    params = dict(cell.sensor.params)
+    scale = sensor.frame_scale_mm(params)
     if scale is None:
         raise CellError(
             f"the {cell.sensor.plugin} sensor does not say its pixel size: give --mm-per-pixel"
         )
-    return scale, f"sensor {cell.sensor.plugin}"
+    return scale, f"sensor {cell.sensor.plugin}", sensor.frame_size_px(params)
 
 
-def check_sensor_size(cell: CellConfig, path: Path, shape: tuple[int, int], scale: float):
-    """Refuse frames of another size than the cell's sensor gives: its pixel size holds at
-    its own frame size only (a 640×480 recording of the same view is half the pixel size,
-    and every millimetre of the estimate would be twice what it should be)."""
-    sensor = registry.load("sensor", cell.sensor.plugin)
-    size = sensor.frame_size_px(dict(cell.sensor.params))
+def check_sensor_size(
+    path: Path, shape: tuple[int, int], size: tuple[int, int] | None, scale: float, sensor: str
+) -> None:
+    """Refuse a frame of ``shape`` (H, W) px other than the ``size`` (H, W) px at which the
+    ``sensor``'s pixel size ``scale`` (mm/px) holds (a 640×480 recording of the same view is
+    half the pixel size, and every millimetre of the estimate would be twice what it
+    should be); None: the sensor does not say, nothing to check."""
     if size is not None and tuple(shape) != tuple(size):
         raise TactileImageError(
-            f"{path}: {shape[1]}×{shape[0]} px, but the {cell.sensor.plugin} sensor's frames are "
+            f"{path}: {shape[1]}×{shape[0]} px, but the {sensor} sensor's frames are "
             f"{size[1]}×{size[0]} px at {scale:g} mm/px: give --mm-per-pixel for these frames, "
             "or crop and resize them as the sensor does"
         )
@@ -123,7 +126,7 @@ def estimate_files(
 ) -> FileEstimate:
     """The estimate of the hole's pose from three image files (module doc); ``estimator``:
     one :func:`build_estimator` made for these settings, to reuse over many touches."""
-    scale, scale_from = frame_scale(cell, calibration, mm_per_pixel)
+    scale, scale_from, sensor_size = frame_scale(cell, calibration, mm_per_pixel)
     frames = [read_frame(peg, "peg", scale), read_frame(hole, "hole", scale),
               read_frame(background, None, scale)]  # fmt: skip
     shapes = {f.image.shape for f in frames}
@@ -132,8 +135,7 @@ def estimate_files(
         sizes = ", ".join(f"{p} {f.image.shape[1]}×{f.image.shape[0]}"
                           for p, f in zip(paths, frames, strict=True))  # fmt: skip
         raise TactileImageError(f"the three frames must be one size: {sizes}")
-    if scale_from.startswith("sensor "):
-        check_sensor_size(cell, peg, frames[0].image.shape[:2], scale)
+    check_sensor_size(peg, frames[0].image.shape[:2], sensor_size, scale, cell.sensor.plugin)
     name, params = estimator_settings(cell, calibration)
     own = estimator is None  # built here, closed here; a caller's is reused as it is
     if estimator is None:

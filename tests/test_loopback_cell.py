@@ -218,3 +218,22 @@ def test_a_free_air_force_beyond_half_the_limit_refuses_the_insertion(tmp_path):
     assert result.outcome == "failed" and result.failed_state == "stiffness_insert"
     assert "Fz -15.0 N with the peg in free air" in result.cause, result.cause
     assert "needs zeroing" in result.cause and not wrench  # nothing was pushed
+
+
+def test_the_tare_averages_distinct_frames_of_a_streaming_sensor():
+    """A streaming F/T returns its newest frame: back-to-back reads repeat it, and the tare
+    waits for as many distinct frames as it averages; one that stops sending leaves what
+    arrived within the window."""
+    from cell.contracts import Wrench
+    from plugins.robot.melfa_cell import distinct_reads
+
+    calls = iter(range(1000))
+
+    def streaming() -> Wrench:  # a new frame every third read
+        frame = next(calls) // 3
+        return Wrench(float(frame), 0.0, 0.0, float(frame))
+
+    frames = distinct_reads(streaming, 10, window_s=5.0, poll_s=0.0)
+    assert [w.fz for w in frames] == [float(i) for i in range(10)]
+    stuck = distinct_reads(lambda: Wrench(7.0, 0.0, 0.0, 1.5), 10, window_s=0.05, poll_s=0.0)
+    assert [w.fz for w in stuck] == [1.5]

@@ -162,3 +162,19 @@ def test_connect_reactivates_a_gripper_in_a_communication_fault(sim):
         assert g2.status().fault == 0 and g2.status().activation_state == 3
     finally:
         g2.close()
+
+
+def test_clear_major_fault_reactivates_only_a_gripper_in_a_major_fault(sim):
+    g = gripper(sim)
+    try:
+        writes = len(sim.requests)
+        assert g.clear_major_fault() is None  # no fault: the fingers are left alone
+        assert not any(r[1] == 0x10 for r in sim.requests[writes:])  # no command written
+        sim.fault = 0x05  # a priority fault is not cleared by re-activation
+        assert g.clear_major_fault() is None
+        sim.fault = 0x09
+        cleared = g.clear_major_fault()
+        assert cleared is not None and cleared.fault == 0x09
+        assert g.status().fault == 0 and g.status().activation_state == 3
+    finally:
+        g.close()

@@ -20,6 +20,8 @@ from cell.errors import DeviceError, DeviceTimeoutError, GraspLostError
 from plugins.devices.modbus_rtu import BadReplyError, ModbusRTU
 
 COMMAND_REGISTER, STATUS_REGISTER = 1000, 2000
+#: gFLT from which a fault is major: the gripper stops and only re-activation resets it
+MAJOR_FAULT = 0x08
 FAULTS = {
     0x05: "action delayed: activation must complete first",
     0x07: "the activation bit must be set before any action",
@@ -101,12 +103,24 @@ class RobotiqGripper:
         self._last_ok = time.monotonic()
 
     def connect(self) -> None:
-        """Open the bus; a gripper in a fault that re-activation clears (0x9: no
-        communication for 1 s, after a stall of this client) is re-activated here."""
+        """Open the bus and activate a gripper that is not active, or in a major fault
+        (:meth:`clear_major_fault`; 0x9 after a stall of this client)."""
         self.bus.open()
         st = self.status(raise_fault=False)  # answers, or raises naming the port and slave
-        if st.fault >= 0x08 or st.activation_state != 3:
+        if self.clear_major_fault(st) is None and st.activation_state != 3:
             self.activate()
+
+    def clear_major_fault(self, st: GripperStatus | None = None) -> GripperStatus | None:
+        """Re-activate the gripper if it is in a major fault (gFLT ≥ 0x08, the manual's
+        reset; 0x9: no communication for 1 s), judged on ``st`` or a fresh status read.
+        Returns the status that showed the fault, None when there was none; a fault the
+        re-activation does not clear raises. Activation opens and closes the fingers: only
+        for an empty gripper free to move."""
+        st = self.status(raise_fault=False) if st is None else st
+        if st.fault < MAJOR_FAULT:
+            return None
+        self.activate()
+        return st
 
     def close(self) -> None:
         self.stop_keepalive()
@@ -165,7 +179,7 @@ class RobotiqGripper:
                 if attempt == READ_ATTEMPTS - 1:
                     raise
         st = GripperStatus.decode(data)
-        if raise_fault and st.fault >= 0x08:  # major faults; 0x05 and 0x07 are priority faults
+        if raise_fault and st.fault >= MAJOR_FAULT:  # 0x05 and 0x07 are priority faults
             raise DeviceError(f"gripper fault {st.fault:#x}: {st.fault_text()}")
         return st
 

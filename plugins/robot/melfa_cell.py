@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -43,10 +44,28 @@ from plugins.devices.melfa_mxt import CYCLE_S, MelfaRealtime
 from plugins.devices.robotiq_ft300 import RobotiqFT300
 from plugins.devices.robotiq_gripper import RobotiqGripper
 
-#: wrist wrench reads averaged for the tare before each insertion
+#: distinct wrist wrench frames averaged for the tare before each insertion
 TARE_SAMPLES = 10
+#: s the tare waits at most for them (an FT 300 streams at 100 Hz: 10 frames in 0.1 s)
+TARE_WINDOW_S = 0.5
 #: a free-air Fz beyond this share of the recipe's force limit is no tare (module doc)
 TARE_LIMIT_SHARE = 0.5
+
+
+def distinct_reads(
+    read: Callable[[], Wrench], count: int, window_s: float, poll_s: float = 0.002
+) -> list[Wrench]:
+    """``count`` wrenches of distinct frames (by stamp) from ``read``, or those that arrived
+    within ``window_s`` (at least one): a streaming sensor returns its newest frame, which
+    back-to-back reads mostly repeat, so their mean would be one frame's noise."""
+    frames: dict[float, Wrench] = {}
+    deadline = time.monotonic() + window_s
+    while True:
+        w = read()
+        frames[w.stamp_s] = w
+        if len(frames) >= count or time.monotonic() >= deadline:
+            return list(frames.values())
+        time.sleep(poll_s)
 
 
 def tared(w: Wrench, tare: Wrench) -> Wrench:
@@ -192,8 +211,7 @@ class MelfaCellRobot(Robot):
             if name == "arm":
                 self._pose = self.arm.connect()
             elif name == "gripper":
-                self.gripper.connect()
-                self.gripper.activate()
+                self.gripper.connect()  # activates it unless it is active and fault-free
                 self.gripper.start_keepalive(self.gripper_poll_s)
             else:
                 self.ft.connect()
@@ -377,10 +395,9 @@ class MelfaCellRobot(Robot):
         fingers may open and close; a fault that re-activation does not clear raises."""
         if self._holding:
             return ""
-        st = self._call("gripper", self.gripper.status, False)
-        if st.fault < 0x08:
+        st = self._call("gripper", self.gripper.clear_major_fault)
+        if st is None:
             return ""
-        self._call("gripper", self.gripper.activate)
         return (
             f"melfa gripper: fault {st.fault:#x} ({st.fault_text()}) cleared by re-activation "
             "at the safe height before the grasp"
@@ -396,11 +413,12 @@ class MelfaCellRobot(Robot):
 
     def _tare(self, force_limit_n: float) -> Wrench:
         """The wrist wrench with the peg held in free air, the mean of ``TARE_SAMPLES``
-        reads: what the insertion subtracts (the sensor's drift, the peg's weight). Raises
-        when its Fz is beyond ``TARE_LIMIT_SHARE`` of the force limit: something touches the
-        peg, or the sensor needs zeroing, and either would falsify every force the insertion
-        judges (a −15 N drift would let it push 35 N into a jam under a 20 N limit)."""
-        reads = [self.wrench() for _ in range(TARE_SAMPLES)]
+        distinct frames (:func:`distinct_reads`): what the insertion subtracts (the sensor's
+        drift, the peg's weight). Raises when its Fz is beyond ``TARE_LIMIT_SHARE`` of the
+        force limit: something touches the peg, or the sensor needs zeroing, and either would
+        falsify every force the insertion judges (a −15 N drift would let it push 35 N into
+        a jam under a 20 N limit)."""
+        reads = distinct_reads(self.wrench, TARE_SAMPLES, TARE_WINDOW_S)
         axes = ("fx", "fy", "fz", "tx", "ty", "tz")
         tare = Wrench(0.0, *(float(np.mean([getattr(r, a) for r in reads])) for a in axes))
         if abs(tare.fz) > TARE_LIMIT_SHARE * force_limit_n:
