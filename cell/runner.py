@@ -58,6 +58,12 @@ class CycleResult:
     #: the failure's kind (:class:`cell.failures.FailureKind` value); "" for a success
     failure_kind: str = ""
 
+    @property
+    def estimate_refused(self) -> bool:
+        """Whether the cycle failed at the estimate: its error (if the truth is known) is that
+        of an estimate the cell refused and never acted on."""
+        return self.outcome != "success" and self.failed_state == "estimate"
+
     def as_json(self) -> dict[str, Any]:
         return {
             "cycle": self.cycle,
@@ -310,7 +316,7 @@ def resolve_cell(name_or_path: str | Path) -> Path:
 def summarize(results: list[CycleResult]) -> dict[str, Any]:
     n = len(results)
     ok = sum(r.outcome == "success" for r in results)
-    errs = [r.error for r in results if r.error]
+    errs = [r.error for r in results if r.error and not r.estimate_refused]  # acted on
     est_t = [r.estimate_s for r in results if r.estimate_s is not None]
     failed = [r.cause for r in results if r.outcome != "success"]
     causes = count_causes(failed)
@@ -322,6 +328,7 @@ def summarize(results: list[CycleResult]) -> dict[str, Any]:
         "max_trans_mm": float(np.max([e["trans_mm"] for e in errs])) if errs else None,
         "mean_rot_deg": float(np.mean([e["rot_deg"] for e in errs])) if errs else None,
         "max_rot_deg": float(np.max([e["rot_deg"] for e in errs])) if errs else None,
+        "refused_estimates": sum(r.estimate_refused for r in results),
         "median_estimate_s": float(np.median(est_t)) if est_t else None,
         "median_cycle_s": float(np.median([r.cycle_s for r in results])) if results else None,
         "failure_causes": causes,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import subprocess
 import sys
@@ -218,3 +219,31 @@ def test_bench_insertion_labels_the_oracle_and_counts_causes(tmp_path):
 def test_calibrating_an_unknown_model_names_the_known_ones():
     proc = cell("calibrate", "--model", "resnet")
     assert proc.returncode == 2 and "known: ['cnn', 'lut', 'mlp']" in proc.stderr
+
+
+def test_a_refused_estimates_error_is_marked_and_left_out_of_the_run_summary():
+    """A cycle that failed at the estimate never acted on it: its line marks the error
+    'refused' and the summary's error rows count only the estimates the cell acted on."""
+    from cell.cli.run import _cycle_line, _summary_table
+    from cell.runner import CycleResult, summarize
+
+    def cycle(n: int, outcome: str, failed_state: str, trans_mm: float) -> CycleResult:
+        error = {"trans_mm": trans_mm, "rot_deg": 0.5}
+        cause = "" if outcome == "success" else "why"
+        return CycleResult(n, outcome, cause, failed_state, None, None, error, 1.0, None, 0.2,
+                           0, "log", "touch2insert", False)  # fmt: skip
+
+    results = [cycle(0, "success", "", 0.05), cycle(1, "failed", "estimate", 31.3),
+               cycle(2, "failed", "stiffness_insert", 0.4)]  # fmt: skip
+    assert "refused" in _cycle_line(results[1])
+    assert "refused" not in _cycle_line(results[0]) + _cycle_line(results[2])
+    s = summarize(results)
+    assert s["refused_estimates"] == 1 and s["max_trans_mm"] == 0.4
+    assert abs(s["mean_trans_mm"] - 0.225) < 1e-9
+    from rich.console import Console
+
+    console = Console(width=120, record=True, file=io.StringIO())
+    console.print(_summary_table(s, Path("logs")))
+    text = console.export_text()
+    assert "refused estimates" in text and "1 (not in the errors above)" in text
+    assert "mean 0.225 mm, worst 0.400 mm" in text

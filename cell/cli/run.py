@@ -28,7 +28,7 @@ def _cycle_line(res) -> str:
     """One cycle as ``cell run`` prints it: outcome, error against the truth, time, cause."""
     e = res.error
     err_txt = f"err {e['trans_mm']:.3f} mm {e['rot_deg']:.2f}°" if e else "err n/a"
-    if e and res.outcome != "success" and res.failed_state == "estimate":
+    if e and res.estimate_refused:
         err_txt += " refused"  # the error of the estimate the cell refused, never acted on
     colour = "green" if res.outcome == "success" else "red"
     return (
@@ -47,6 +47,8 @@ def _summary_table(s: dict, log_dir: Path) -> Table:
             f"mean {s['mean_trans_mm']:.3f} mm, worst {s['max_trans_mm']:.3f} mm",
         )
         t.add_row("rotation error", f"mean {s['mean_rot_deg']:.2f}°, worst {s['max_rot_deg']:.2f}°")
+    if s["refused_estimates"]:
+        t.add_row("refused estimates", f"{s['refused_estimates']} (not in the errors above)")
     if s["median_estimate_s"] is not None:
         t.add_row("median estimate time", f"{s['median_estimate_s']:.3f} s")
     t.add_row("median cycle time", f"{s['median_cycle_s']:.2f} s (wall)")
