@@ -95,16 +95,13 @@ def test_sigkill_at_random_moments_keeps_completed_states(tmp_path):
         new = sorted(set(after) - set(before) - {"index.jsonl"})
         assert new, f"kill {i}: no log written"
         newest = max((log_dir / n for n in new), key=lambda p: p.stat().st_mtime)
-        try:
-            audit = audit_log(newest)  # every file is audited, interrupted or not
-        except LogError:
-            # killed as the next cycle created its log, before the log's opening was on disk
-            # (an empty or torn .part): nothing of that cycle had been logged yet
-            assert newest.name.endswith(".part") and seen[-1] in ("done", "aborted"), (
-                i, newest.name, seen[-3:],
-            )  # fmt: skip
+        if newest.name.endswith(".opening"):
+            # killed as the next cycle wrote its log's opening: no record of that cycle yet,
+            # and the file is not a .part that a log tool would read
+            assert seen[-1] in ("done", "aborted"), (i, newest.name, seen[-3:])
             assert len(new) == sum(s in ("done", "aborted") for s in seen) + 1, (i, new)
             continue
+        audit = audit_log(newest)  # every log is audited, interrupted or not
         if newest.name.endswith(".part") and audit.outcome != "interrupted":
             # killed while the finished cycle's log was being closed: its outcome is durable,
             # the file is still a .part (not renamed, not indexed) and says it is incomplete

@@ -93,6 +93,38 @@ def test_log_is_renamed_from_part_when_finished(successful_cycle):
     assert not path.with_name(path.name + ".part").exists()
 
 
+def test_a_log_becomes_a_part_only_once_its_opening_is_on_disk(tmp_path, monkeypatch):
+    """The opening (header, schemas, metadata, attachments) is written under ``.opening``
+    and renamed to ``.part`` once fsynced: a kill before the rename leaves no ``.part`` that
+    a log tool would read as a torn log, and a run id with a leftover opening is refused."""
+    import os
+
+    from cell.errors import LogError
+    from cell.logs.read import read_log
+    from plugins.logger.mcap_logger import McapRunLogger
+
+    renames = []
+    real_rename = os.rename
+
+    def watched(src, dst):
+        renames.append((os.path.getsize(src), os.path.basename(dst)))
+        real_rename(src, dst)
+
+    monkeypatch.setattr(os, "rename", watched)
+    log = McapRunLogger({"log_dir": str(tmp_path)})
+    final = log.open_cycle("r1", {"connector": "usb_c"}, {"recipe.yaml": b"name: usb_c\n"})
+    ((size, name),) = renames
+    assert name == "r1.mcap.part" and size > 0  # renamed with its opening written
+    assert not (tmp_path / "r1.mcap.opening").exists()
+    part = read_log(tmp_path / "r1.mcap.part")  # readable before any record
+    assert part.metadata["run"]["connector"] == "usb_c"
+    log.close_cycle()
+    assert os.path.exists(final)
+    (tmp_path / "r2.mcap.opening").write_bytes(b"")  # a kill while r2 wrote its opening
+    with pytest.raises(LogError, match="refusing to overwrite"):
+        McapRunLogger({"log_dir": str(tmp_path)}).open_cycle("r2", {}, {})
+
+
 def test_tactile_images_are_logged_losslessly_as_png_and_raw_images_still_read(rng):
     from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
     from foxglove_schemas_protobuf.RawImage_pb2 import RawImage

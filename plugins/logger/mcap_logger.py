@@ -4,7 +4,11 @@ Written with the ``mcap`` package, zstd-compressed chunks. Every message is clos
 own chunk as it is written (``chunk_size=1``), and at every state transition the file is
 flushed and fsynced, so a process killed mid-cycle leaves every completed state on disk.
 Files are written as ``<run_id>.mcap.part`` and renamed when finished; an interrupted cycle
-keeps its ``.part`` file (readable record by record). Other files are never touched.
+keeps its ``.part`` file (readable record by record). A log's opening (header, schemas,
+channels, metadata, attachments) is written as ``<run_id>.mcap.opening`` and renamed to the
+``.part`` once it is fsynced, so every ``.part`` is a readable log: a kill before that leaves
+an ``.opening`` file, which holds no record and which no log tool reads. Other files are
+never touched.
 """
 
 from __future__ import annotations
@@ -45,6 +49,15 @@ def _plain(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _sync_dir(folder: Path) -> None:
+    """fsync a folder, so a rename in it is durable."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _ns(stamp_s: float) -> int:
@@ -107,12 +120,13 @@ class McapRunLogger(RunLogger):
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._final = self.log_dir / f"{run_id}.mcap"
         self._path = self.log_dir / f"{run_id}.mcap.part"
-        if self._final.exists() or self._path.exists():
+        opening = self.log_dir / f"{run_id}.mcap.opening"
+        if any(p.exists() for p in (self._final, self._path, opening)):
             raise LogError(f"{self._final}: a log with this run id exists; refusing to overwrite")
         try:
-            self._file = open(self._path, "xb")  # noqa: SIM115 - closed in close_cycle
+            self._file = open(opening, "xb")  # noqa: SIM115 - closed in close_cycle
         except OSError as exc:
-            raise LogError(f"{self._path}: cannot create log ({exc.strerror})") from exc
+            raise LogError(f"{opening}: cannot create log ({exc.strerror})") from exc
         w = Writer(
             self._file, chunk_size=1, compression=CompressionType.ZSTD, enable_data_crcs=True
         )
@@ -137,6 +151,11 @@ class McapRunLogger(RunLogger):
             w.add_attachment(self.start_ns, self.start_ns, name, "application/yaml", data)
         self._writer = w
         self._sync()
+        try:  # only now a log: its opening is on disk
+            os.rename(opening, self._path)
+            _sync_dir(self.log_dir)
+        except OSError as exc:
+            raise LogError(f"{opening}: cannot rename to {self._path.name} ({exc})") from exc
         return str(self._final)
 
     def _sync(self) -> None:
@@ -260,3 +279,4 @@ class McapRunLogger(RunLogger):
                 self._file.close()
             self._writer, self._file = None, None
         os.replace(self._path, self._final)
+        _sync_dir(self.log_dir)
