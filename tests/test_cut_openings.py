@@ -21,6 +21,7 @@ from cell.contracts import PluginContext
 from cell.errors import PluginError
 from cell.geometry import SE2, pose_error
 from cell.touch_policy import retouch_reason
+from plugins.estimator import boundary_fit
 from plugins.estimator.registration import shift_in_view
 from plugins.estimator.touch2insert import Touch2InsertEstimator, turned_about_landing
 
@@ -232,3 +233,53 @@ def test_the_shift_in_view_matches_only_peg_points_inside_the_inset():
     edge_too = shift_in_view(peg, hole, cKDTree(hole), start, view, 0.0)
     assert abs(edge_too.y_mm + 5.5) > 0.1  # the bent edge pulls the ring inward
     assert shift_in_view(peg, hole, cKDTree(hole), start, view, 6.9) is start
+
+
+def _slot(length_mm: float) -> tuple[np.ndarray, boundary_fit.DistanceField]:
+    """A ``length_mm`` × 4 mm slot centred on a 240 × 320 touch: the peg outline (mm) and
+    the distance field of the hole's opening mask."""
+    t = np.linspace(-1.0, 1.0, 400)
+    half = length_mm / 2
+    walls = [np.column_stack([half * t, np.full_like(t, s)]) for s in (-2.0, 2.0)]
+    ends = [np.column_stack([np.full_like(t, s), 2.0 * t]) for s in (-half, half)]
+    h, w, mpp = 240, 320, 0.059
+    ys, xs = np.mgrid[0:h, 0:w]
+    x, y = (xs - (w - 1) / 2) * mpp, (ys - (h - 1) / 2) * mpp
+    mask = (np.abs(x) <= half) & (np.abs(y) <= 2.0)
+    return np.concatenate(walls + ends), boundary_fit.DistanceField.of(mask, mpp)
+
+
+def test_parallel_walls_alone_do_not_pin_a_landing_and_a_whole_outline_does():
+    """The pinning share of a slot's outline: its walls and ends in view, the landing is
+    pinned both ways; longer than the view, only its walls are seen, and it may slide
+    along them."""
+    whole = boundary_fit.pinning_share(*_slot(12.0), SE2())
+    beyond = boundary_fit.pinning_share(*_slot(30.0), SE2())
+    assert whole > 0.15 and beyond < 0.01
+    outline, field = _slot(12.0)
+    assert np.isnan(boundary_fit.pinning_share(outline, field, SE2(40.0, 0.0, 0.0)))
+
+
+#: a DE-9 trial (docs/trials/de9.yaml) pose, random 501 no. 14: its trapezoid cut at the
+#: view's edge, the walls left in view nearly parallel; it slid 0.79 mm, confidence 0.91
+DE9_SLID = SE2(-2.3737, 1.9994, 229.798)
+
+
+@pytest.mark.parametrize("seed", [82, 84])
+def test_a_cut_opening_whose_walls_in_view_do_not_pin_it_is_ambiguous(seed, monkeypatch):
+    """Before the pinning check, a confident estimate that only the cut made wrong; now
+    ambiguous, touched again centred on where it landed, and never inserted on as it is."""
+    import plugins.estimator.touch2insert as t2i
+    from cell.recipe import load_recipe
+    from tests.conftest import ROOT
+
+    recipe = load_recipe(ROOT / "docs" / "trials" / "de9.yaml")
+    est = _estimate(recipe, DE9_SLID, seed)
+    trans, _ = pose_error(est.T_sp_sh, DE9_SLID, recipe.symmetry)
+    assert est.opening_cut_by_view and trans > 0.5 and est.confidence > 0.9
+    why, may_insert = retouch_reason(est, recipe.process)
+    assert est.ambiguous and not may_insert and "another placement" in why, why
+    landed = est.T_sp_sh.apply(est.peg_points_mm.mean(axis=0)[None])[0]
+    assert np.allclose(est.retouch_at_mm, landed)
+    monkeypatch.setattr(t2i, "SLIDE_PINNED_SHARE", 0.0)  # the check off: confidently wrong
+    assert not _estimate(recipe, DE9_SLID, seed).ambiguous

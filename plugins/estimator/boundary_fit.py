@@ -151,3 +151,25 @@ def fit_outline(
     rot = np.array([[c, -s], [s, c]])
     shift = t - rot @ centre
     return OutlineFit(SE2(float(shift[0]), float(shift[1]), wrap_deg(np.degrees(theta))), rms, used)
+
+
+#: mm from the hole's outline within which a placed peg outline point reads its normal (the
+#: fit's ``REJECT_MM`` and the bulge's offset)
+PINNING_BAND_MM = REJECT_MM + 0.2
+
+
+def pinning_share(outline_mm: np.ndarray, field: DistanceField, transform: SE2) -> float:
+    """How well the hole's outline in view pins the landing of the peg's outline (N, 2), mm,
+    placed by ``transform``: the smallest over the largest eigenvalue of the scatter of the
+    hole outline's normals where the placed points land (in the view's inset, within
+    ``PINNING_BAND_MM`` of it). About 0.3–1 for a whole compact outline; near 0 when all the
+    view shows are parallel walls, along which the landing may slide unchecked. NaN when
+    fewer than 10 points read a normal."""
+    d, g, ok = field.sample(transform.apply(outline_mm))
+    g = g[ok & (np.abs(d) < PINNING_BAND_MM)]
+    norm = np.linalg.norm(g, axis=1)
+    g = g[norm > 1e-6] / norm[norm > 1e-6, None]
+    if len(g) < 10:
+        return float("nan")
+    low, high = np.linalg.eigvalsh(g.T @ g / len(g))
+    return float(low / high)

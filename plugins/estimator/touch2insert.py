@@ -106,6 +106,14 @@ PINNED_TURN_DEG = 10.0
 #: 0.121 / 0.127 at 2 mm, 0.098 / 0.116 at 3 mm, 0.111 / 0.116 at 4 mm), confirmed on
 #: edge-lattice 83 / random 85 (0.205 / 0.181 → 0.095 / 0.127 mm)
 ROUND_CUT_INSET_MM = 3.0
+#: a cut opening whose outline in view pins the landing less than this
+#: (:func:`boundary_fit.pinning_share`: parallel walls only) is ambiguous: the landing may
+#: slide along them. Chosen on development poses: a DE-9 trial pose (random 501 no. 14) slid
+#: 0.79 mm, confident, at 0.045–0.060 over noise seeds 82–89; the shipped parts' cut
+#: estimates on edge-lattice 81 read 0.083 and more (USB-C, Lightning) but HDMI's already
+#: ambiguous 0.049; on edge-lattice 83 and random 77 the lowest not already ambiguous were
+#: HDMI 0.043 (0.11 mm off; re-touched either way), Lightning 0.093, USB-C 0.124
+SLIDE_PINNED_SHARE = 0.07
 
 
 def cut_basin_mm(
@@ -539,13 +547,23 @@ class Touch2InsertEstimator(Estimator):
         self, transform: SE2, masks: _TouchMasks, peg_pts: np.ndarray, view, ambiguous: bool
     ):
         """The estimate of an opening cut by the view: placed by its outline where the opening
-        is wide enough (:meth:`_landed_by_outline`), and, for a part whose rotation rests on
-        one small feature and an estimate not already ambiguous, the doubt about its turn
-        (:meth:`_turn_not_pinned`) as (rival turn deg, evidence, re-touch centre mm or None),
-        or None. Returns (transform, doubt)."""
+        is wide enough (:meth:`_landed_by_outline`), and, for an estimate not already
+        ambiguous, the doubt about it as (rival turn deg, evidence, re-touch centre mm or
+        None), or None: a landing the outline in view does not pin (``SLIDE_PINNED_SHARE``:
+        a slide, rival turn 0, touched again centred on the landing), or, for a part whose
+        rotation rests on one small feature, a turn (:meth:`_turn_not_pinned`). Returns
+        (transform, doubt)."""
         if self.outline_places_cut:
             transform = self._landed_by_outline(transform, masks, peg_pts, view)
-        if ambiguous or not self.recipe.reversal_touch:
+        if ambiguous:
+            return transform, None
+        landed = transform.apply(peg_pts.mean(axis=0)[None])[0]
+        if (
+            boundary_fit.pinning_share(masks.peg_outline, masks.field, transform)
+            < SLIDE_PINNED_SHARE
+        ):
+            return transform, (0.0, None, landed)  # touched again centred on the landing
+        if not self.recipe.reversal_touch:
             return transform, None
         doubt = self._turn_not_pinned(transform, masks, peg_pts, view)
         if doubt is None:
@@ -553,7 +571,6 @@ class Touch2InsertEstimator(Estimator):
         turn, evidence, where = doubt
         retouch_at = None
         if where is not None:
-            landed = transform.apply(peg_pts.mean(axis=0)[None])[0]
             retouch_at = discriminate.retouch_centre(landed, where, view)
         return transform, (turn, evidence, retouch_at)
 
