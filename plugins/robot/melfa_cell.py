@@ -15,7 +15,7 @@ Insertion is an admittance loop at the controller's cycle on the wrist wrench:
 limit) and a lateral compliance ``x = x₀ + Fx / k`` (k: the recipe's lateral stiffness). It
 succeeds at the recipe's stroke (hole chamfer + insertion depth), fails on the force limit,
 on a stall, or on a timeout. Before it starts, at the pre-insert height with the peg in free
-air, the wrist wrench is tared (``TARE_SAMPLES`` reads averaged and subtracted from every
+air, the wrist wrench is tared (``TARE_SAMPLES`` distinct frames averaged and subtracted from every
 read of the loop: the sensor's drift and the peg's weight); a free-air Fz beyond
 ``TARE_LIMIT_SHARE`` of the force limit refuses the insertion instead.
 
