@@ -93,6 +93,9 @@ class Estimate:
     #: where a re-touch would see what decides an ambiguous estimate (hole-touch sensor
     #: frame, mm, (2,)); None if no re-touch can tell
     retouch_at_mm: np.ndarray | None = None
+    #: the estimator's own displacement (mm, at the peg's centre) found at this estimate by
+    #: rendering its touch and estimating it again, and taken off ``T_sp_sh``; None if not
+    pipeline_shift_mm: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The estimate as logged on ``/cell/estimate`` and replayed (the point clouds and
@@ -106,6 +109,7 @@ class Estimate:
             "opening_cut_by_view": self.opening_cut_by_view,
             "rival_turn_deg": self.rival_turn_deg,
             "evidence": self.evidence,
+            "pipeline_shift_mm": self.pipeline_shift_mm,
             "method": self.method,
             "elapsed_s": self.elapsed_s,
         }

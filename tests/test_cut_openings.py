@@ -26,10 +26,13 @@ from plugins.estimator.registration import shift_in_view
 from plugins.estimator.touch2insert import Touch2InsertEstimator, turned_about_landing
 
 
-def _estimate(recipe, pose: SE2, seed: int, border: str = "auto"):
+def _estimate(recipe, pose: SE2, seed: int, border: str = "auto", correction: bool = True):
+    """The estimate of one rendered pose; a mechanism test turns the render correction off
+    (plugins/estimator/synthesis.py), which would otherwise mend some of what it checks."""
     ds = touch_dataset(recipe, [pose], seed)
     peg, hole = ds.frames(0)
-    estimator = Touch2InsertEstimator({"poisson_border": border}, PluginContext(recipe, 0))
+    params = {"poisson_border": border, "render_correction": correction}
+    estimator = Touch2InsertEstimator(params, PluginContext(recipe, 0))
     return estimator.estimate(peg, hole, ds.background())
 
 
@@ -81,7 +84,7 @@ def test_a_pose_whose_deciding_feature_the_view_cuts_is_estimated_right_or_refus
 def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous(recipes, seed):
     recipe = recipes["m12_a"]
     pose = EDGE_LATTICE[44]
-    est = _estimate(recipe, pose, seed, "one-sided")
+    est = _estimate(recipe, pose, seed, "one-sided", correction=False)
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
     assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
@@ -96,7 +99,7 @@ def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edg
     confidence 0.96, when only the measurement was asked."""
     recipe = recipes["m12_a"]
     pose = EDGE_LATTICE[5]
-    est = _estimate(recipe, pose, 86, "one-sided")
+    est = _estimate(recipe, pose, 86, "one-sided", correction=False)
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 5.0
     assert est.ambiguous and abs(est.rival_turn_deg) == 10.0 and est.evidence is None
@@ -107,7 +110,7 @@ def test_a_turn_is_not_pinned_by_a_key_whose_disagreement_runs_over_the_view_edg
 def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(recipes, seed):
     recipe = recipes["rj45"]
     pose = EDGE_LATTICE[36]
-    est = _estimate(recipe, pose, seed, "one-sided")
+    est = _estimate(recipe, pose, seed, "one-sided", correction=False)
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
@@ -122,7 +125,7 @@ def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes
     placement is the forbidden half turn and its true pose scores 0.15–0.17 below."""
     recipe = recipes["rj45"]
     pose = SE2(-0.92, -0.99, 90.0)
-    est = _estimate(recipe, pose, seed, "one-sided")
+    est = _estimate(recipe, pose, seed, "one-sided", correction=False)
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
@@ -140,7 +143,7 @@ def test_the_rj45_wall_on_the_views_edge_is_kept_by_the_default_border(recipes):
     est = _estimate(recipe, pose, seed)
     trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert trans < 0.3 and rot < 1.0 and est.confidence > 0.9
-    one_sided = _estimate(recipe, pose, seed, "one-sided")
+    one_sided = _estimate(recipe, pose, seed, "one-sided", correction=False)
     assert pose_error(one_sided.T_sp_sh, pose, recipe.symmetry)[0] > 2.0
     assert one_sided.confidence < recipe.process.min_confidence
     with pytest.raises(PluginError, match="poisson_border"):
@@ -201,10 +204,10 @@ def test_a_round_cut_opening_placed_by_icp_lands_on_what_the_view_shows(recipes,
     import plugins.estimator.touch2insert as t2i
 
     recipe, pose = recipes["rca"], EDGE_LATTICE[5]
-    est = _estimate(recipe, pose, 82)
+    est = _estimate(recipe, pose, 82, correction=False)
     assert est.opening_cut_by_view and pose_error(est.T_sp_sh, pose, recipe.symmetry)[0] < 0.1
     monkeypatch.setattr(t2i, "ROUND_CUT_INSET_MM", 1e9)  # no peg point inside: ICP's landing
-    whole = _estimate(recipe, pose, 82)
+    whole = _estimate(recipe, pose, 82, correction=False)
     assert pose_error(whole.T_sp_sh, pose, recipe.symmetry)[0] > 0.4
 
 

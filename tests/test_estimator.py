@@ -389,8 +389,10 @@ def test_prepared_background_is_not_reconstructed_again_and_changes_nothing(reci
     model.predict = spy
     estimator.prepare(bg)  # on the worker pool
     prepared = estimator.estimate(peg, hole, bg)
-    # the background once, on a worker; the peg on a worker, the hole here
-    assert seen[0] == (True, False) and sorted(seen[1:]) == [(False, False), (False, True)]
+    # the background once, on a worker; the peg on a worker, the hole here (then the
+    # touch rendered at the estimate, on the same background: plugins/estimator/synthesis.py)
+    assert seen[0] == (True, False) and sorted(seen[1:3]) == [(False, False), (False, True)]
+    assert not any(is_background for is_background, _ in seen[1:])
     assert np.array_equal(prepared.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
     # a frame that cannot be a background fails the estimate it is given to, named; a
     # failed prepare() does not fail an estimate on another background

@@ -36,6 +36,11 @@ class Touch2InsertParams(PluginParams):
     #: needs the weights' identity, which the shipped weights and every calibration have)
     domain_gate: StrictBool = True
     illumination_correction: StrictBool = True  # match each frame's channels to the background
+    #: render and compare (plugins/estimator/synthesis.py): the touch the drawing predicts at
+    #: the estimate, rendered by the simulated Mini and estimated again, shows the pipeline's
+    #: own displacement there, which is taken off; only where that model reproduces the
+    #: sensor's no-contact frame
+    render_correction: StrictBool = True
     #: the Poisson divergence at the view's border (plugins/estimator/poisson.py): one-sided
     #: (what the shipped CNN was trained with), adjoint (keeps a wall the edge cuts), or auto:
     #: adjoint for a part that is not round whose cut opening is placed by its outline

@@ -62,7 +62,7 @@ from cell.errors import EstimationError
 from cell.geometry import SE2, wrap_deg
 from cell.params import parse_params
 from cell.symmetry import Symmetry, near_twin_turns
-from plugins.estimator import boundary_fit, discriminate, filtering
+from plugins.estimator import boundary_fit, discriminate, filtering, synthesis
 from plugins.estimator.domain_gate import domain_problems, model_domain
 from plugins.estimator.gradient_models import WEIGHTS_DIR, load_model
 from plugins.estimator.photometric import is_grey, match_illumination
@@ -154,6 +154,17 @@ def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) ->
     landed = transform.apply(anchor[None])[0]
     about = SE2(float(landed[0]), float(landed[1]))
     return about @ SE2(0.0, 0.0, turn_deg) @ about.inverse() @ transform
+
+
+def twin_nearest(transform: SE2, reference: SE2, anchor: np.ndarray, symmetry: Symmetry) -> SE2:
+    """The placement equal to ``transform`` under the part's symmetry (turned in place about
+    where it lands ``anchor`` (2,), mm) whose turn is nearest ``reference``'s; a round part's
+    is turned to ``reference``'s outright (it has no turn to estimate)."""
+    turn = wrap_deg(reference.theta_deg - transform.theta_deg)
+    if not symmetry.round:
+        period = symmetry.period_deg
+        turn = period * round(turn / period)
+    return turned_about_landing(transform, anchor, turn) if turn else transform
 
 
 def landed_midway(a: SE2, b: SE2, anchor: np.ndarray) -> SE2:
@@ -290,6 +301,8 @@ class Touch2InsertEstimator(Estimator):
             [peg_outline, opening], self.recipe.symmetry, self.measure_margin
         )
         self._twins_by_scale: dict[float, tuple[float, ...]] = {}
+        #: render and compare (:mod:`synthesis`); None: off
+        self.forward = synthesis.ForwardModel(self.recipe) if p.render_correction else None
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
@@ -635,6 +648,13 @@ class Touch2InsertEstimator(Estimator):
         _check_colour(peg, hole, background)
         self._check_domain(peg, hole, background)
         t0 = time.perf_counter()
+        est = self._estimated(peg, hole, background, t0)
+        if self.forward is not None:
+            est = self._rendered_and_compared(est, peg, background, t0)
+        return est
+
+    def _estimated(self, peg, hole, background, t0: float) -> Estimate:
+        """Steps 1-4 on one touch pair."""
         clouds = self.filtered_clouds(peg, hole, background)
         return self.register(
             *clouds,
@@ -643,6 +663,33 @@ class Touch2InsertEstimator(Estimator):
             hole_mm_per_pixel=hole.mm_per_pixel,
             peg_mm_per_pixel=peg.mm_per_pixel,
         )
+
+    def _rendered_and_compared(self, est: Estimate, peg, background, t0: float) -> Estimate:
+        """``est`` less the pipeline's own displacement at it (:mod:`synthesis`): the touch
+        the drawing predicts there, rendered by the forward model and estimated the same way.
+        Left as it is where the model does not reproduce the sensor's no-contact frame, or
+        the synthetic touch does not come back near the estimate."""
+        if self.forward.mismatch(background) > synthesis.BACKGROUND_MISMATCH_MAX:
+            return est
+        try:
+            synthetic_peg = self.forward.peg_frame(peg)
+            synthetic_hole = self.forward.hole_frame(est.T_sp_sh, peg)
+            again = self._estimated(synthetic_peg, synthetic_hole, background, t0)
+        except EstimationError:
+            return est  # the synthetic touch leaves too little to register: nothing to learn
+        anchor = est.peg_points_mm.mean(axis=0)
+        back = twin_nearest(again.T_sp_sh, est.T_sp_sh, anchor, self.recipe.symmetry)
+        shift_mm, turn_deg = synthesis.displacement(est.T_sp_sh, back, anchor)
+        if shift_mm > synthesis.MAX_SHIFT_MM or turn_deg > synthesis.MAX_TURN_DEG:
+            return est
+        corrected = synthesis.displacement_taken_off(est.T_sp_sh, back)
+        if est.retouch_at_mm is not None:  # where to touch again moves with the landing
+            moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
+            est.retouch_at_mm = np.asarray(est.retouch_at_mm, float) + moved
+        est.T_sp_sh = corrected
+        est.pipeline_shift_mm = shift_mm
+        est.elapsed_s = time.perf_counter() - t0
+        return est
 
     def _check_scale(self, *frames: TactileFrame) -> None:
         """Refuse frames whose pixel size is not the calibration's: its gradients were

@@ -51,6 +51,11 @@ ESTIMATE_SCHEMA = {
             "type": ["number", "null"],
             "description": "measurement between estimate and rival where they disagree, [-1, 1]",
         },
+        "pipeline_shift_mm": {
+            "type": ["number", "null"],
+            "description": "the estimator's own displacement found by rendering the estimate's "
+            "touch and estimating it again, taken off the pose, mm",
+        },
         "method": {"type": "string"},
         "elapsed_s": {"type": "number"},
         "oracle": {"type": "boolean"},

@@ -1,0 +1,91 @@
+"""Render and compare (plugins/estimator/synthesis.py): the pipeline's own displacement at an
+estimate, found on the touch rendered there, is taken off where the forward model describes
+the sensor, and only there. Rendered poses are development poses (never the grid) on noise
+seeds other than the development runs'."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.datasets import POSE_SETS, touch_dataset
+from bench.other_sensor import transformed_dataset
+from cell.contracts import PluginContext, TactileFrame
+from cell.geometry import SE2, pose_error
+from cell.symmetry import Symmetry
+from plugins.estimator import synthesis
+from plugins.estimator.touch2insert import Touch2InsertEstimator
+from plugins.sensor.noise import NoiseModel
+from plugins.sensor.taxim_sensor import MM_PER_PIXEL, no_contact_image
+
+
+@pytest.mark.parametrize("bias", [SE2(0.08, -0.05, 0.6), SE2(-0.2, 0.1, -1.5)])
+def test_a_displacement_the_pipeline_repeats_is_taken_off(bias):
+    """If the pipeline moves every touch by ``bias`` (in the peg's frame), the estimate and
+    its re-estimate undo it exactly; moved in the sensor's frame, to first order."""
+    truth = SE2(1.3, -2.1, 47.0)
+    estimate = truth @ bias
+    corrected = synthesis.displacement_taken_off(estimate, estimate @ bias)
+    assert np.allclose(corrected.as_matrix(), truth.as_matrix(), atol=1e-9)
+    estimate = bias @ truth  # moved in the sensor's frame instead
+    corrected = synthesis.displacement_taken_off(estimate, bias @ estimate)
+    trans, rot = pose_error(corrected, truth, Symmetry(order=1))
+    assert trans < 0.02 and rot < 0.05, (trans, rot)
+
+
+def test_displacement_reads_the_shift_at_the_anchor_and_the_turn():
+    anchor = np.array([0.5, -0.25])
+    a = SE2(1.0, 2.0, 10.0)
+    b = a @ SE2(0.3, 0.4, 0.0)
+    shift, turn = synthesis.displacement(a, b, anchor)
+    assert shift == pytest.approx(0.5) and turn == pytest.approx(0.0, abs=1e-9)
+    _, turn = synthesis.displacement(a, SE2(1.0, 2.0, -175.0), anchor)
+    assert turn == pytest.approx(175.0)
+
+
+def test_the_forward_model_describes_the_simulated_mini_and_not_another_sensor(recipes):
+    model = synthesis.ForwardModel(recipes["rca"])
+    clean = no_contact_image()
+    for seed in (3, 4):  # the simulated Mini at its noise and at ten times its drift
+        for noise in ((1.0, 0.01, 0.01), (4.0, 0.1, 0.01)):
+            seen = NoiseModel(*noise, np.random.default_rng(seed)).apply(clean)
+            frame = TactileFrame(seen, MM_PER_PIXEL, 0.0)
+            assert model.mismatch(frame) < synthesis.BACKGROUND_MISMATCH_MAX, noise
+    other = transformed_dataset(touch_dataset(recipes["rca"], [SE2()], 5)).background()
+    assert model.mismatch(other) > 2 * synthesis.BACKGROUND_MISMATCH_MAX
+    smaller = TactileFrame(clean[:200, :300], MM_PER_PIXEL, 0.0)
+    assert model.mismatch(smaller) == float("inf")
+
+
+#: RCA in view (random 77 no. 44: the CNN's ring comes out to one side, 0.10-0.20 mm off)
+RCA_IN_VIEW = POSE_SETS["random"](77, 48)[44]
+
+
+def _rca(recipe, seed: int, correction: bool, other_sensor: bool = False):
+    ds = touch_dataset(recipe, [RCA_IN_VIEW], seed)
+    if other_sensor:
+        ds = transformed_dataset(ds)
+    params = {"render_correction": correction, "domain_gate": not other_sensor}
+    estimator = Touch2InsertEstimator(params, PluginContext(recipe, 0))
+    peg, hole = ds.frames(0)
+    return estimator.estimate(peg, hole, ds.background())
+
+
+def test_rendered_rca_touches_land_closer_with_their_displacement_taken_off(recipes):
+    """Over three noise seeds: none lands farther, and the mean error drops by a third."""
+    recipe = recipes["rca"]
+    before, after = [], []
+    for seed in (91, 92, 93):
+        plain = _rca(recipe, seed, correction=False)
+        corrected = _rca(recipe, seed, correction=True)
+        assert plain.pipeline_shift_mm is None and corrected.pipeline_shift_mm is not None
+        assert corrected.as_dict()["pipeline_shift_mm"] == corrected.pipeline_shift_mm
+        before.append(pose_error(plain.T_sp_sh, RCA_IN_VIEW, recipe.symmetry)[0])
+        after.append(pose_error(corrected.T_sp_sh, RCA_IN_VIEW, recipe.symmetry)[0])
+    assert all(a <= b for a, b in zip(after, before)), (before, after)
+    assert np.mean(after) < (2 / 3) * np.mean(before), (before, after)
+
+
+def test_no_displacement_is_taken_off_on_a_sensor_the_model_does_not_describe(recipes):
+    est = _rca(recipes["rca"], 91, correction=True, other_sensor=True)
+    assert est.pipeline_shift_mm is None
