@@ -82,7 +82,7 @@ def test_rendered_rca_touches_land_closer_with_their_displacement_taken_off(reci
         assert corrected.as_dict()["pipeline_shift_mm"] == corrected.pipeline_shift_mm
         before.append(pose_error(plain.T_sp_sh, RCA_IN_VIEW, recipe.symmetry)[0])
         after.append(pose_error(corrected.T_sp_sh, RCA_IN_VIEW, recipe.symmetry)[0])
-    assert all(a <= b for a, b in zip(after, before)), (before, after)
+    assert all(a <= b for a, b in zip(after, before, strict=True)), (before, after)
     assert np.mean(after) < (2 / 3) * np.mean(before), (before, after)
 
 
