@@ -89,3 +89,10 @@ def test_rendered_rca_touches_land_closer_with_their_displacement_taken_off(reci
 def test_no_displacement_is_taken_off_on_a_sensor_the_model_does_not_describe(recipes):
     est = _rca(recipes["rca"], 91, correction=True, other_sensor=True)
     assert est.pipeline_shift_mm is None
+
+
+def test_health_says_whether_the_render_correction_is_on(recipes):
+    for on in (True, False):
+        params = {"render_correction": on}
+        estimator = Touch2InsertEstimator(params, PluginContext(recipes["rca"], 0))
+        assert estimator.health()["render_correction"] == ("on" if on else "off")

@@ -18,6 +18,12 @@
    measuring the hole touch where the two disagree (:mod:`plugins.estimator.discriminate`),
    or the estimate is ambiguous.
 
+5. Render and compare (beyond the paper, ``render_correction``, default on): the touch the
+   drawing predicts at the estimate, rendered by the simulated Mini and estimated the same
+   way, shows the pipeline's own displacement there, which is taken off
+   (:mod:`plugins.estimator.synthesis`; ``pipeline_shift_mm``). Only where that model
+   reproduces the sensor's no-contact frame: on another sensor it stays off.
+
 Confidence is the winner's inlier ratio; ``margin`` is its lead over the best hypothesis
 that is not a twin; ``ambiguous`` flags a rival within ``measure_margin`` or a near twin that
 the measurement could not decide (``rival_turn_deg`` then says by how much the estimate could be
@@ -324,6 +330,7 @@ class Touch2InsertEstimator(Estimator):
             "precision": self.precision,
             "illumination_correction": self.reconstructor.illumination_correction,
             "poisson_border": self.reconstructor.poisson_border,
+            "render_correction": "on" if self.forward is not None else "off",
         }
         if self.identity is not None:
             c = self.identity
