@@ -96,3 +96,22 @@ def test_health_says_whether_the_render_correction_is_on(recipes):
         params = {"render_correction": on}
         estimator = Touch2InsertEstimator(params, PluginContext(recipes["rca"], 0))
         assert estimator.health()["render_correction"] == ("on" if on else "off")
+
+
+def test_a_part_whose_turn_rests_on_one_small_feature_keeps_its_turn(recipes):
+    """M12 (``reversal_touch``): the landing moves, the turn read off the key stays."""
+    recipe = recipes["m12_a"]
+    assert recipe.reversal_touch
+    pose = POSE_SETS["random"](77, 48)[3]
+    ds = touch_dataset(recipe, [pose], 91)
+    peg, hole = ds.frames(0)
+    estimates = []
+    for on in (False, True):
+        estimator = Touch2InsertEstimator({"render_correction": on}, PluginContext(recipe, 0))
+        estimates.append(estimator.estimate(peg, hole, ds.background()))
+    plain, corrected = estimates
+    assert corrected.pipeline_shift_mm is not None and corrected.pipeline_shift_mm > 0
+    assert corrected.T_sp_sh.theta_deg == plain.T_sp_sh.theta_deg
+    landed = [e.T_sp_sh.apply(e.peg_points_mm.mean(axis=0)[None])[0] for e in estimates]
+    moved = float(np.hypot(*(landed[1] - landed[0])))
+    assert moved == pytest.approx(corrected.pipeline_shift_mm, rel=0.05)

@@ -690,8 +690,14 @@ class Touch2InsertEstimator(Estimator):
         if shift_mm > synthesis.MAX_SHIFT_MM or turn_deg > synthesis.MAX_TURN_DEG:
             return est
         corrected = synthesis.displacement_taken_off(est.T_sp_sh, back)
+        moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
+        if self.recipe.reversal_touch:
+            # a turn read off one small feature is not a smooth function of the placement:
+            # the landing moves, the turn stays (M12, development poses random 77: the turn
+            # taken off too left 7 of 48 turns 0.5-3.5° worse, one at 4.0°)
+            t = est.T_sp_sh
+            corrected = SE2(t.x_mm + float(moved[0]), t.y_mm + float(moved[1]), t.theta_deg)
         if est.retouch_at_mm is not None:  # where to touch again moves with the landing
-            moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
             est.retouch_at_mm = np.asarray(est.retouch_at_mm, float) + moved
         est.T_sp_sh = corrected
         est.pipeline_shift_mm = shift_mm
