@@ -30,7 +30,6 @@ import numpy as np
 from cell.contracts import SimTruth, TactileFrame
 from cell.geometry import SE2
 from cell.recipe import ConnectorRecipe
-from plugins.sensor.heightmap import part_height_map
 from plugins.sensor.noise import NoiseModel
 from plugins.sensor.taxim_sensor import (
     HEIGHT_PX,
@@ -38,7 +37,7 @@ from plugins.sensor.taxim_sensor import (
     WIDTH_PX,
     gradients,
     no_contact_image,
-    render,
+    render_part,
 )
 
 GRID_OFFSETS_MM = (-4, -3, -2, -1, 1, 2, 3, 4)
@@ -173,8 +172,7 @@ def _key(recipe: ConnectorRecipe, poses: list[SE2]) -> str:
 
 
 def _render(recipe: ConnectorRecipe, kind: str, T_s_part: SE2) -> tuple[np.ndarray, np.ndarray]:
-    hm = part_height_map(recipe, kind, T_s_part, (HEIGHT_PX, WIDTH_PX), MM_PER_PIXEL)
-    image, gel, _ = render(hm, recipe.process.press_depth_mm)
+    image, gel, _ = render_part(recipe, kind, T_s_part)
     return image, gel.astype(np.float32)
 
 

@@ -115,3 +115,31 @@ def test_a_part_whose_turn_rests_on_one_small_feature_keeps_its_turn(recipes):
     landed = [e.T_sp_sh.apply(e.peg_points_mm.mean(axis=0)[None])[0] for e in estimates]
     moved = float(np.hypot(*(landed[1] - landed[0])))
     assert moved == pytest.approx(corrected.pipeline_shift_mm, rel=0.05)
+
+
+def test_the_synthetic_peg_is_reconstructed_once_per_background_and_changes_nothing(recipes):
+    """The drawing's peg touch is the same for every estimate on one no-contact frame: its
+    cloud is computed on the first and reused, and the second estimate is what a fresh
+    estimator gives."""
+    recipe = recipes["rca"]
+    poses = POSE_SETS["random"](77, 48)[44:46]
+    ds = touch_dataset(recipe, poses, 94)
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    estimator.reconstructor.prepare(ds.background().image)  # here, before the spy
+    model = estimator.reconstructor.model
+    predict, calls = model.predict, []
+
+    def spy(image, background):
+        calls[-1] += 1
+        return predict(image, background)
+
+    model.predict = spy
+    for i in range(2):
+        calls.append(0)
+        warm = estimator.estimate(*ds.frames(i), ds.background())
+    # the peg, the hole, the synthetic peg and hole; then without the synthetic peg
+    assert calls == [4, 3], calls
+    fresh = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    again = fresh.estimate(*ds.frames(1), ds.background())
+    assert np.array_equal(warm.T_sp_sh.as_matrix(), again.T_sp_sh.as_matrix())
+    assert warm.pipeline_shift_mm == again.pipeline_shift_mm

@@ -109,12 +109,10 @@ class ForwardModel:
             return self._mismatch[key]
 
     def _render(self, kind: str, T_s_part: SE2, like: TactileFrame) -> TactileFrame:
-        from plugins.sensor.heightmap import part_height_map
-        from plugins.sensor.taxim_sensor import render
+        from plugins.sensor.taxim_sensor import render_part
 
         shape, px = like.image.shape[:2], like.mm_per_pixel
-        height_map = part_height_map(self.recipe, kind, T_s_part, shape, px)
-        image, _, _ = render(height_map, self.recipe.process.press_depth_mm, px)
+        image, _, _ = render_part(self.recipe, kind, T_s_part, shape, px)
         return TactileFrame(image, px, like.stamp_s, kind)
 
     def peg_frame(self, like: TactileFrame) -> TactileFrame:

@@ -309,6 +309,7 @@ class Touch2InsertEstimator(Estimator):
         self._twins_by_scale: dict[float, tuple[float, ...]] = {}
         #: render and compare (:mod:`synthesis`); None: off
         self.forward = synthesis.ForwardModel(self.recipe) if p.render_correction else None
+        self._synthetic_peg: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
@@ -353,8 +354,16 @@ class Touch2InsertEstimator(Estimator):
         else:
             self._preparing = self._pool.submit(self.reconstructor.prepare, background.image)
 
-    def filtered_clouds(self, peg: TactileFrame, hole: TactileFrame, background: TactileFrame):
-        """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm)."""
+    def filtered_clouds(
+        self,
+        peg: TactileFrame,
+        hole: TactileFrame,
+        background: TactileFrame,
+        peg_clouds: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
+        """Steps 1–2: the peg and hole height maps and their filtered 2-D clouds (mm);
+        ``peg_clouds`` (the peg's, already computed from ``peg`` and ``background``) skips
+        the peg's."""
         if self._preparing is not None:
             job, self._preparing = self._preparing, None
             # wait for it so as not to reconstruct the same frame twice; whatever it raised
@@ -370,7 +379,9 @@ class Touch2InsertEstimator(Estimator):
             raw = self.reconstructor.height_mm(hole.image, background.image, hole.mm_per_pixel)
             return self.hole_cloud(raw, hole)
 
-        if self._pool is None:
+        if peg_clouds is not None:
+            (peg_h, peg_pts), (hole_h, hole_pts) = peg_clouds, hole_side()
+        elif self._pool is None:
             (peg_h, peg_pts), (hole_h, hole_pts) = peg_side(), hole_side()
         else:
             peg_job = self._pool.submit(peg_side)
@@ -660,9 +671,9 @@ class Touch2InsertEstimator(Estimator):
             est = self._rendered_and_compared(est, peg, background, t0)
         return est
 
-    def _estimated(self, peg, hole, background, t0: float) -> Estimate:
-        """Steps 1-4 on one touch pair."""
-        clouds = self.filtered_clouds(peg, hole, background)
+    def _estimated(self, peg, hole, background, t0: float, peg_clouds=None) -> Estimate:
+        """Steps 1-4 on one touch pair (``peg_clouds``: see :meth:`filtered_clouds`)."""
+        clouds = self.filtered_clouds(peg, hole, background, peg_clouds)
         return self.register(
             *clouds,
             t0,
@@ -681,7 +692,8 @@ class Touch2InsertEstimator(Estimator):
         try:
             synthetic_peg = self.forward.peg_frame(peg)
             synthetic_hole = self.forward.hole_frame(est.T_sp_sh, peg)
-            again = self._estimated(synthetic_peg, synthetic_hole, background, t0)
+            peg_clouds = self._synthetic_peg_clouds(synthetic_peg, background)
+            again = self._estimated(synthetic_peg, synthetic_hole, background, t0, peg_clouds)
         except EstimationError:
             return est  # the synthetic touch leaves too little to register: nothing to learn
         anchor = est.peg_points_mm.mean(axis=0)
@@ -703,6 +715,19 @@ class Touch2InsertEstimator(Estimator):
         est.pipeline_shift_mm = shift_mm
         est.elapsed_s = time.perf_counter() - t0
         return est
+
+    def _synthetic_peg_clouds(self, synthetic_peg: TactileFrame, background: TactileFrame):
+        """The synthetic peg touch's height map and cloud (:meth:`peg_cloud`), the same for
+        every estimate on one no-contact frame: computed once per background (the latest)."""
+        key = hash(background.image.tobytes())
+        cached = self._synthetic_peg
+        if cached is None or cached[0] != key:
+            raw = self.reconstructor.height_mm(
+                synthetic_peg.image, background.image, synthetic_peg.mm_per_pixel
+            )
+            cached = (key, self.peg_cloud(raw, synthetic_peg))
+            self._synthetic_peg = cached
+        return cached[1]
 
     def _check_scale(self, *frames: TactileFrame) -> None:
         """Refuse frames whose pixel size is not the calibration's: its gradients were

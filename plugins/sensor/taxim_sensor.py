@@ -23,7 +23,9 @@ import numpy as np
 
 from cell.contracts import PluginContext, SimTruth, TactileFrame, TactileSensor, down
 from cell.errors import DeviceError, DeviceTimeoutError
+from cell.geometry import SE2
 from cell.params import FiniteNonNegative, PluginParams, parse_params
+from cell.recipe import ConnectorRecipe
 from plugins.sensor.heightmap import FAR_MM, part_height_map
 from plugins.sensor.noise import NoiseModel
 
@@ -97,6 +99,22 @@ def render(height_map_mm: np.ndarray, press_depth_mm: float, mm_per_pixel: float
     gel_height = -np.asarray(deformed, dtype=np.float64)
     image = np.clip(np.asarray(img) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return image, gel_height, np.asarray(mask)
+
+
+def render_part(
+    recipe: ConnectorRecipe,
+    kind: str,
+    T_s_part: SE2,
+    shape: tuple[int, int] = (HEIGHT_PX, WIDTH_PX),
+    mm_per_pixel: float = MM_PER_PIXEL,
+):
+    """The recipe's ``kind`` ("peg" or "hole") placed at ``T_s_part`` (sensor frame, mm,
+    degrees) and pressed at the recipe's press depth: :func:`render`'s ``(image, gel height
+    mm, contact mask)`` for a frame of ``shape`` (H, W) pixels of ``mm_per_pixel``. The one
+    drawing-to-touch path of the simulated sensor, the benchmark datasets and the
+    estimator's forward model."""
+    height_map = part_height_map(recipe, kind, T_s_part, shape, mm_per_pixel)
+    return render(height_map, recipe.process.press_depth_mm, mm_per_pixel)
 
 
 def _render_task(_shared: None, job: tuple[np.ndarray, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -236,8 +254,7 @@ class TaximSensor(TactileSensor):
         else:
             raise DeviceError(f"taxim_sim: cannot capture {kind!r}")
         T_s_part = T_w_s.inverse() @ T_w_part
-        hm = part_height_map(self.recipe, kind, T_s_part, (HEIGHT_PX, WIDTH_PX), MM_PER_PIXEL)
-        image, gel, mask = render(hm, self.recipe.process.press_depth_mm)
+        image, gel, mask = render_part(self.recipe, kind, T_s_part)
         gx, gy = gradients(gel, MM_PER_PIXEL)
         truth = SimTruth(gel, gx, gy, mask, T_s_part)
         self._dwell(0.5)  # press, settle, grab (simulated seconds)
