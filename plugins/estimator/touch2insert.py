@@ -250,6 +250,8 @@ class Touch2InsertEstimator(Estimator):
     """Reconstruct, filter, register."""
 
     Params = Touch2InsertParams
+    #: the synthetic peg touch's clouds and the background they were computed on (its hash)
+    _synthetic_peg: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
 
     def __init__(self, params: dict[str, Any], context: PluginContext):
         p = parse_params("touch2insert", Touch2InsertParams, params)
@@ -309,7 +311,6 @@ class Touch2InsertEstimator(Estimator):
         self._twins_by_scale: dict[float, tuple[float, ...]] = {}
         #: render and compare (:mod:`synthesis`); None: off
         self.forward = synthesis.ForwardModel(self.recipe) if p.render_correction else None
-        self._synthetic_peg: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
         if getattr(opening, "geoms", None) is not None and len(opening.geoms) > 1:
             grown = opening.convex_hull.buffer(self.recipe.hole.chamfer_mm + 0.3)
             self.max_opening_hull_mm2 = float(grown.area)
