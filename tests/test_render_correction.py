@@ -13,6 +13,7 @@ from bench.other_sensor import transformed_dataset
 from cell.contracts import PluginContext, TactileFrame
 from cell.geometry import SE2, pose_error
 from cell.symmetry import Symmetry
+from cell.touch_policy import retouch_reason
 from plugins.estimator import synthesis
 from plugins.estimator.touch2insert import Touch2InsertEstimator
 from plugins.sensor.noise import NoiseModel
@@ -143,3 +144,53 @@ def test_the_synthetic_peg_is_reconstructed_once_per_background_and_changes_noth
     again = fresh.estimate(*ds.frames(1), ds.background())
     assert np.array_equal(warm.T_sp_sh.as_matrix(), again.T_sp_sh.as_matrix())
     assert warm.pipeline_shift_mm == again.pipeline_shift_mm
+
+
+def test_a_cut_estimate_whose_correction_is_not_reproduced_is_left_in_doubt(recipes):
+    """An opening cut by the view: the touch rendered at the corrected estimate must come
+    back near the observed estimate; made to come back 1 mm away, the estimate stays as it
+    was and becomes ambiguous about its landing, to be touched again centred there."""
+    recipe = recipes["rj45"]
+    pose = SE2(3.6, -3.5, 57.0)  # a corner: development pose set far from the grid's
+    ds = touch_dataset(recipe, [pose], 95)
+    frames = (*ds.frames(0), ds.background())
+    plain = Touch2InsertEstimator({"render_correction": False}, PluginContext(recipe, 0))
+    plain = plain.estimate(*frames)
+    assert plain.opening_cut_by_view and not plain.ambiguous
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    answer, asked = estimator._pipeline_answer, []
+
+    def jumps(T_s_hole, est, *rest):
+        asked.append(T_s_hole)
+        got = answer(T_s_hole, est, *rest)
+        return got if len(asked) == 1 else got @ SE2(1.0, 0.0, 0.0)
+
+    estimator._pipeline_answer = jumps
+    est = estimator.estimate(*frames)
+    assert len(asked) == 2  # at the estimate, then at its correction
+    assert est.ambiguous and est.rival_turn_deg == 0.0 and est.pipeline_shift_mm is None
+    assert np.array_equal(est.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
+    landed = plain.T_sp_sh.apply(plain.peg_points_mm.mean(axis=0)[None])[0]
+    assert np.allclose(est.retouch_at_mm, landed)
+    why, insertable = retouch_reason(est, recipe.process)
+    assert "another placement" in why and not insertable
+    estimator._pipeline_answer = answer  # not made to jump: reproduced, corrected
+    est = estimator.estimate(*frames)
+    assert not est.ambiguous and est.pipeline_shift_mm is not None
+
+
+def test_an_estimate_in_view_is_corrected_without_the_check(recipes):
+    """The check costs a render and an estimate; an opening in view is not checked."""
+    recipe = recipes["rca"]
+    ds = touch_dataset(recipe, [RCA_IN_VIEW], 91)
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    answer, asked = estimator._pipeline_answer, []
+
+    def counted(*args):
+        asked.append(args[0])
+        return answer(*args)
+
+    estimator._pipeline_answer = counted
+    est = estimator.estimate(*ds.frames(0), ds.background())
+    assert not est.opening_cut_by_view and est.pipeline_shift_mm is not None
+    assert len(asked) == 1

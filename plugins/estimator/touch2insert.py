@@ -162,6 +162,16 @@ def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) ->
     return about @ SE2(0.0, 0.0, turn_deg) @ about.inverse() @ transform
 
 
+def _in_doubt_of_its_landing(est: Estimate, t0: float) -> Estimate:
+    """``est`` made ambiguous about where it lands (a slide: rival turn 0), to be touched
+    again centred on its landing of the peg cloud's centre."""
+    anchor = est.peg_points_mm.mean(axis=0)
+    est.ambiguous, est.rival_turn_deg, est.evidence = True, 0.0, None
+    est.retouch_at_mm = est.T_sp_sh.apply(anchor[None])[0]
+    est.elapsed_s = time.perf_counter() - t0
+    return est
+
+
 def twin_nearest(transform: SE2, reference: SE2, anchor: np.ndarray, symmetry: Symmetry) -> SE2:
     """The placement equal to ``transform`` under the part's symmetry (turned in place about
     where it lands ``anchor`` (2,), mm) whose turn is nearest ``reference``'s; a round part's
@@ -687,21 +697,21 @@ class Touch2InsertEstimator(Estimator):
         """``est`` less the pipeline's own displacement at it (:mod:`synthesis`): the touch
         the drawing predicts there, rendered by the forward model and estimated the same way.
         Left as it is where the model does not reproduce the sensor's no-contact frame, or
-        the synthetic touch does not come back near the estimate."""
+        the synthetic touch does not come back near the estimate; an estimate of an opening
+        cut by the view, not already in doubt, is then left in doubt of its landing, and so
+        is one whose corrected placement does not reproduce it (:meth:`_reproduces`)."""
         if self.forward.mismatch(background) > synthesis.BACKGROUND_MISMATCH_MAX:
             return est
-        try:
-            synthetic_peg = self.forward.peg_frame(peg)
-            synthetic_hole = self.forward.hole_frame(est.T_sp_sh, peg)
-            peg_clouds = self._synthetic_peg_clouds(synthetic_peg, background)
-            again = self._estimated(synthetic_peg, synthetic_hole, background, t0, peg_clouds)
-        except EstimationError:
-            return est  # the synthetic touch leaves too little to register: nothing to learn
         anchor = est.peg_points_mm.mean(axis=0)
-        back = twin_nearest(again.T_sp_sh, est.T_sp_sh, anchor, self.recipe.symmetry)
+        back = self._pipeline_answer(est.T_sp_sh, est, peg, background, t0)
+        if back is None:
+            return est
+        # the cut is where the pipeline's displacement is least smooth (what the view shows
+        # of the opening changes with its placement): there the correction is checked
+        checked = est.opening_cut_by_view and not est.ambiguous
         shift_mm, turn_deg = synthesis.displacement(est.T_sp_sh, back, anchor)
         if shift_mm > synthesis.MAX_SHIFT_MM or turn_deg > synthesis.MAX_TURN_DEG:
-            return est
+            return _in_doubt_of_its_landing(est, t0) if checked else est
         corrected = synthesis.displacement_taken_off(est.T_sp_sh, back)
         moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
         if self.recipe.reversal_touch:
@@ -710,12 +720,45 @@ class Touch2InsertEstimator(Estimator):
             # taken off too left 7 of 48 turns 0.5-3.5° worse, one at 4.0°)
             t = est.T_sp_sh
             corrected = SE2(t.x_mm + float(moved[0]), t.y_mm + float(moved[1]), t.theta_deg)
+        if checked and not self._reproduces(corrected, est, peg, background, t0):
+            return _in_doubt_of_its_landing(est, t0)
         if est.retouch_at_mm is not None:  # where to touch again moves with the landing
             est.retouch_at_mm = np.asarray(est.retouch_at_mm, float) + moved
         est.T_sp_sh = corrected
         est.pipeline_shift_mm = shift_mm
         est.elapsed_s = time.perf_counter() - t0
         return est
+
+    def _pipeline_answer(
+        self, T_s_hole: SE2, est: Estimate, peg, background, t0: float
+    ) -> SE2 | None:
+        """The pipeline's estimate of the touch the forward model renders with the opening at
+        ``T_s_hole``, taken to the symmetric twin nearest ``est``'s; None if that touch
+        leaves too little to register."""
+        try:
+            synthetic_peg = self.forward.peg_frame(peg)
+            synthetic_hole = self.forward.hole_frame(T_s_hole, peg)
+            peg_clouds = self._synthetic_peg_clouds(synthetic_peg, background)
+            again = self._estimated(synthetic_peg, synthetic_hole, background, t0, peg_clouds)
+        except EstimationError:
+            return None
+        anchor = est.peg_points_mm.mean(axis=0)
+        return twin_nearest(again.T_sp_sh, est.T_sp_sh, anchor, self.recipe.symmetry)
+
+    def _reproduces(self, corrected: SE2, est: Estimate, peg, background, t0: float) -> bool:
+        """Whether the touch rendered at ``corrected`` comes back, through the pipeline,
+        within ``MAX_SHIFT_MM`` and ``MAX_TURN_DEG`` of the observed estimate ``est``, as it
+        must if the pipeline's displacement is about the same at the estimate and at the
+        truth: at the view's corner it can jump between the two (development poses, an RJ45
+        cut at a corner: the correction took 0.26 and 0.34 mm to 0.60 and 0.75, and the
+        touches rendered there came back 1.9 and 0.5 mm away)."""
+        again = self._pipeline_answer(corrected, est, peg, background, t0)
+        if again is None:
+            return False
+        shift_mm, turn_deg = synthesis.displacement(
+            est.T_sp_sh, again, est.peg_points_mm.mean(axis=0)
+        )
+        return shift_mm <= synthesis.MAX_SHIFT_MM and turn_deg <= synthesis.MAX_TURN_DEG
 
     def _synthetic_peg_clouds(self, synthetic_peg: TactileFrame, background: TactileFrame):
         """The synthetic peg touch's height map and cloud (:meth:`peg_cloud`), the same for
