@@ -162,12 +162,17 @@ def turned_about_landing(transform: SE2, anchor: np.ndarray, turn_deg: float) ->
     return about @ SE2(0.0, 0.0, turn_deg) @ about.inverse() @ transform
 
 
-def _in_doubt_of_its_landing(est: Estimate, t0: float) -> Estimate:
-    """``est`` made ambiguous about where it lands (a slide: rival turn 0), to be touched
-    again centred on its landing of the peg cloud's centre."""
-    anchor = est.peg_points_mm.mean(axis=0)
-    est.ambiguous, est.rival_turn_deg, est.evidence = True, 0.0, None
-    est.retouch_at_mm = est.T_sp_sh.apply(anchor[None])[0]
+def landing_doubt(transform: SE2, anchor: np.ndarray) -> tuple[float, None, np.ndarray]:
+    """The doubt about where ``transform`` lands the peg cloud's centre ``anchor`` (2,), mm
+    (a slide): rival turn 0, no evidence, touched again centred on that landing (mm)."""
+    return 0.0, None, transform.apply(anchor[None])[0]
+
+
+def _in_doubt_of_its_landing(est: Estimate, anchor: np.ndarray, t0: float) -> Estimate:
+    """``est`` made ambiguous about where it lands the peg cloud's centre ``anchor``
+    (:func:`landing_doubt`)."""
+    est.ambiguous = True
+    est.rival_turn_deg, est.evidence, est.retouch_at_mm = landing_doubt(est.T_sp_sh, anchor)
     est.elapsed_s = time.perf_counter() - t0
     return est
 
@@ -599,12 +604,12 @@ class Touch2InsertEstimator(Estimator):
             transform = self._landed_by_outline(transform, masks, peg_pts, view)
         if ambiguous:
             return transform, None
-        landed = transform.apply(peg_pts.mean(axis=0)[None])[0]
+        anchor = peg_pts.mean(axis=0)
         if (
             boundary_fit.pinning_share(masks.peg_outline, masks.field, transform)
             < SLIDE_PINNED_SHARE
         ):
-            return transform, (0.0, None, landed)  # touched again centred on the landing
+            return transform, landing_doubt(transform, anchor)
         if not self.recipe.reversal_touch:
             return transform, None
         doubt = self._turn_not_pinned(transform, masks, peg_pts, view)
@@ -613,6 +618,7 @@ class Touch2InsertEstimator(Estimator):
         turn, evidence, where = doubt
         retouch_at = None
         if where is not None:
+            landed = transform.apply(anchor[None])[0]
             retouch_at = discriminate.retouch_centre(landed, where, view)
         return transform, (turn, evidence, retouch_at)
 
@@ -703,7 +709,7 @@ class Touch2InsertEstimator(Estimator):
         if self.forward.mismatch(background) > synthesis.BACKGROUND_MISMATCH_MAX:
             return est
         anchor = est.peg_points_mm.mean(axis=0)
-        back = self._pipeline_answer(est.T_sp_sh, est, peg, background, t0)
+        back = self._pipeline_answer(est.T_sp_sh, est, anchor, peg, background)
         if back is None:
             return est
         # the cut is where the pipeline's displacement is least smooth (what the view shows
@@ -711,7 +717,7 @@ class Touch2InsertEstimator(Estimator):
         checked = est.opening_cut_by_view and not est.ambiguous
         shift_mm, turn_deg = synthesis.displacement(est.T_sp_sh, back, anchor)
         if shift_mm > synthesis.MAX_SHIFT_MM or turn_deg > synthesis.MAX_TURN_DEG:
-            return _in_doubt_of_its_landing(est, t0) if checked else est
+            return _in_doubt_of_its_landing(est, anchor, t0) if checked else est
         corrected = synthesis.displacement_taken_off(est.T_sp_sh, back)
         moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
         if self.recipe.reversal_touch:
@@ -720,8 +726,8 @@ class Touch2InsertEstimator(Estimator):
             # taken off too left 7 of 48 turns 0.5-3.5° worse, one at 4.0°)
             t = est.T_sp_sh
             corrected = SE2(t.x_mm + float(moved[0]), t.y_mm + float(moved[1]), t.theta_deg)
-        if checked and not self._reproduces(corrected, est, peg, background, t0):
-            return _in_doubt_of_its_landing(est, t0)
+        if checked and not self._reproduces(corrected, est, anchor, peg, background):
+            return _in_doubt_of_its_landing(est, anchor, t0)
         if est.retouch_at_mm is not None:  # where to touch again moves with the landing
             est.retouch_at_mm = np.asarray(est.retouch_at_mm, float) + moved
         est.T_sp_sh = corrected
@@ -730,34 +736,35 @@ class Touch2InsertEstimator(Estimator):
         return est
 
     def _pipeline_answer(
-        self, T_s_hole: SE2, est: Estimate, peg, background, t0: float
+        self, T_s_hole: SE2, est: Estimate, anchor: np.ndarray, peg, background
     ) -> SE2 | None:
         """The pipeline's estimate of the touch the forward model renders with the opening at
-        ``T_s_hole``, taken to the symmetric twin nearest ``est``'s; None if that touch
-        leaves too little to register."""
+        ``T_s_hole``, taken to the symmetric twin nearest ``est``'s (turned about where it
+        lands the peg cloud's centre ``anchor``); None if that touch leaves too little to
+        register."""
         try:
             synthetic_peg = self.forward.peg_frame(peg)
             synthetic_hole = self.forward.hole_frame(T_s_hole, peg)
             peg_clouds = self._synthetic_peg_clouds(synthetic_peg, background)
-            again = self._estimated(synthetic_peg, synthetic_hole, background, t0, peg_clouds)
+            start = time.perf_counter()
+            again = self._estimated(synthetic_peg, synthetic_hole, background, start, peg_clouds)
         except EstimationError:
             return None
-        anchor = est.peg_points_mm.mean(axis=0)
         return twin_nearest(again.T_sp_sh, est.T_sp_sh, anchor, self.recipe.symmetry)
 
-    def _reproduces(self, corrected: SE2, est: Estimate, peg, background, t0: float) -> bool:
+    def _reproduces(
+        self, corrected: SE2, est: Estimate, anchor: np.ndarray, peg, background
+    ) -> bool:
         """Whether the touch rendered at ``corrected`` comes back, through the pipeline,
         within ``MAX_SHIFT_MM`` and ``MAX_TURN_DEG`` of the observed estimate ``est``, as it
         must if the pipeline's displacement is about the same at the estimate and at the
         truth: at the view's corner it can jump between the two (development poses, an RJ45
         cut at a corner: the correction took 0.26 and 0.34 mm to 0.60 and 0.75, and the
         touches rendered there came back 1.9 and 0.5 mm away)."""
-        again = self._pipeline_answer(corrected, est, peg, background, t0)
+        again = self._pipeline_answer(corrected, est, anchor, peg, background)
         if again is None:
             return False
-        shift_mm, turn_deg = synthesis.displacement(
-            est.T_sp_sh, again, est.peg_points_mm.mean(axis=0)
-        )
+        shift_mm, turn_deg = synthesis.displacement(est.T_sp_sh, again, anchor)
         return shift_mm <= synthesis.MAX_SHIFT_MM and turn_deg <= synthesis.MAX_TURN_DEG
 
     def _synthetic_peg_clouds(self, synthetic_peg: TactileFrame, background: TactileFrame):
