@@ -227,13 +227,15 @@ class PoseError:
     #: :func:`cell.touch_policy.retouch_reason`)
     doubt: str = ""
     #: whether the cell may insert on it once its re-touches are spent: confident and not
-    #: ambiguous (an opening cut by the view still may); None as ``trusted``
+    #: ambiguous (an opening cut by the view may only if no view holds it whole); None as
+    #: ``trusted``
     insertable: bool | None = None
 
     def confidently_wrong(self) -> bool:
-        """Confident and not ambiguous (``insertable``: an opening cut by the view counts, as
-        the cell may insert on it once its re-touches are spent), yet off by more than 0.5 mm
-        or 5° (modulo the part's symmetry): issue 15's definition."""
+        """Confident and not ambiguous, yet off by more than 0.5 mm or 5° (modulo the part's
+        symmetry): issue 15's definition, as ``insertable`` says it (an opening cut by the
+        view counts where the cell may insert on it once its re-touches are spent: one no view
+        holds whole, :func:`cell.touch_policy.opening_fits_view`)."""
         off = self.trans_mm > 0.5 or self.rot_deg > 5
         return bool(self.insertable) and not self.failed and off
 
@@ -305,7 +307,7 @@ def estimation_errors(
     indices: Sequence[int] | None = None,
 ) -> list[PoseError]:
     """The errors of ``method`` on the dataset's poses (or on ``indices`` of them)."""
-    from cell.touch_policy import retouch_reason
+    from cell.touch_policy import half_view_mm, retouch_reason
 
     bg = ds.background()
     out = []
@@ -319,7 +321,7 @@ def estimation_errors(
         trusted = confidence = insertable = None
         doubt = ""
         if isinstance(est, Estimate):  # a method with a confidence: would the cell insert?
-            doubt, insertable = retouch_reason(est, ds.recipe.process)
+            doubt, insertable = retouch_reason(est, ds.recipe.process, half_view_mm(hole))
             trusted, confidence = doubt == "", est.confidence
             est = est.T_sp_sh
         et, er = pose_error(est, truth, symmetry)

@@ -22,7 +22,7 @@ from cell.calibration import read_identity
 from cell.contracts import Estimate, PluginContext, TactileFrame
 from cell.errors import CellError, TactileImageError
 from cell.recipe import CellConfig, ConnectorRecipe
-from cell.touch_policy import retouch_reason
+from cell.touch_policy import half_view_mm, retouch_reason
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ def estimate_files(
     finally:
         if own:
             estimator.close()
-    why, _ = retouch_reason(estimate, recipe.process)
+    why, _ = retouch_reason(estimate, recipe.process, half_view_mm(frames[1]))
     return FileEstimate(estimate, name, params, scale, scale_from, why, frames[1])
 
 

@@ -11,7 +11,9 @@ Pure functions of the estimate, the recipe and where the cycle stands in its tou
   about the nominal hole (:func:`search_pose`);
 - a trusted estimate of a part whose rotation rests on one small feature is confirmed by a
   touch turned 180° and the two are fused (:mod:`cell.reversal`);
-- what is still doubtful when the retries are spent is refused; a cut one is inserted on.
+- what is still doubtful when the retries are spent is refused; a cut one is inserted on
+  only if its opening cannot fit a view (:func:`opening_fits_view`): one that could have been
+  seen whole, yet was not, is a guess.
 
 Frames: a touch's sensor frame ``sh`` and a frame ``c`` shared by all of a cycle's touches
 (the world in the cell, the first touch's frame in a benchmark); mm, degrees.
@@ -31,14 +33,17 @@ from cell.recipe import ConnectorRecipe
 from cell.reversal import disagreement, fuse_placements, reversal_pose
 
 
-def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
+def retouch_reason(est: Estimate, process, half_view: tuple[float, float]) -> tuple[str, bool]:
     """Why the cell should touch the hole again before inserting on ``est`` ("" if it need
-    not), and whether it may insert on ``est`` once its re-touches are spent.
+    not), and whether it may insert on ``est`` once its re-touches are spent; ``half_view``
+    (mm): half the extents of the view ``est`` was made from (:func:`half_view_mm`).
 
     A confidence below the recipe's ``min_confidence`` or an ambiguous estimate must not be
     inserted on. A confident estimate whose opening was cut by the edge of the view is
-    re-touched centred on the estimated hole (the cut is where the estimate is weakest), and
-    inserted on if the opening is still cut when the retries are spent.
+    re-touched centred on the estimated hole (the cut is where the estimate is weakest). If
+    the opening is still cut when the retries are spent, it is inserted on only when the
+    opening cannot fit a view (:func:`opening_fits_view`): one that fits, centred on where
+    the estimate puts it, would have been seen whole had the estimate been right.
     """
     if est.confidence < process.min_confidence:
         why = f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
@@ -55,21 +60,36 @@ def retouch_reason(est: Estimate, process) -> tuple[str, bool]:
             rival = "; another placement of the part fits as well"
         return f"ambiguous (margin {est.margin:.2f}{rival})", False
     if est.opening_cut_by_view:
-        return "hole opening cut by the edge of the view", True
+        if opening_fits_view(est, half_view):
+            why = "hole opening cut by the edge of the view, though a view centred on it holds it"
+            return why, False
+        return "hole opening cut by the edge of the view, which cannot hold it whole", True
     return "", True
+
+
+def opening_fits_view(est: Estimate, half_view: tuple[float, float]) -> bool:
+    """Whether the opening's footprint where ``est`` puts it (the peg's cross-section), in
+    a view of half extents ``half_view`` (mm) centred on it and turned as the re-touch turns
+    (:func:`turn_to_fit_view`), keeps ``FIT_MARGIN_MM`` inside it. False without peg points."""
+    centre = est.hole_centre_mm()
+    if centre is None:
+        return False
+    footprint = est.placed_peg_points_mm() - centre
+    turn = turn_to_fit_view(footprint, half_view)
+    return view_clearance_mm(footprint, turn, half_view) >= FIT_MARGIN_MM
 
 
 def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
     """Where the next touch centres the sensor, in the last hole-touch sensor frame (2,), mm:
-    on the estimated hole when ``est`` may be inserted on (its opening ran out of the view,
-    and the estimate places the whole opening), else on the centroid of what that touch saw
-    of the hole (a hole cut by the view comes fully into it); an ambiguous estimate that
-    names where the deciding difference lies (``retouch_at_mm``) is touched there. None if
-    it saw nothing."""
+    on the estimated hole when ``est`` is confident and not ambiguous (its opening ran out
+    of the view, and the estimate places the whole opening), else on the centroid of what
+    that touch saw of the hole (a hole cut by the view comes fully into it); an ambiguous
+    estimate that names where the deciding difference lies (``retouch_at_mm``) is touched
+    there. None if it saw nothing."""
     if est.ambiguous and est.retouch_at_mm is not None:
         return np.asarray(est.retouch_at_mm, float)
-    _, trusted = retouch_reason(est, process)
-    centre = est.hole_centre_mm() if trusted else None
+    confident = est.confidence >= process.min_confidence and not est.ambiguous
+    centre = est.hole_centre_mm() if confident else None
     if centre is None and len(est.hole_points_mm):
         centre = est.hole_points_mm.mean(axis=0)
     return centre
@@ -176,7 +196,7 @@ def next_step(
     """The step after ``est``, made from the touch whose sensor frame lies at ``T_c_sh`` in
     the cycle's shared frame, with the view of half extents ``half_view`` (mm)."""
     process = recipe.process
-    why, may_insert = retouch_reason(est, process)
+    why, may_insert = retouch_reason(est, process, half_view)
     if not why:
         return _confirmed(est, T_c_sh, recipe, state)
     if state.reversal_of is not None:

@@ -17,6 +17,9 @@ os.environ["TOUCH2INSERT_KEY_DIR"] = tempfile.mkdtemp(prefix="touch2insert-keys-
 ROOT = Path(__file__).resolve().parents[1]
 CONNECTORS = ROOT / "recipes" / "connectors"
 SIM_CELL = ROOT / "recipes" / "cells" / "sim.yaml"
+#: half the extents (x, y) of the simulated GelSight Mini's view, mm (320 x 240 px at
+#: 0.0590 mm; :func:`cell.touch_policy.half_view_mm`)
+MINI_HALF_VIEW_MM = ((320 - 1) / 2 * 0.0590, (240 - 1) / 2 * 0.0590)
 
 
 @pytest.fixture(scope="session")

@@ -290,16 +290,19 @@ def test_the_estimation_table_says_why_estimates_failed_grouped_by_the_cells_rul
     assert failure_notes({("touch2insert[cnn]", "rj45"): errors[1:2]}) == []
 
 
-def test_a_confident_estimate_of_a_cut_opening_that_is_off_counts_as_confidently_wrong():
+def test_an_off_estimate_the_cell_may_insert_on_counts_as_confidently_wrong_even_cut():
     from bench.evaluation import PoseError
 
-    cut = "hole opening cut by the edge of the view"
+    cut = "hole opening cut by the edge of the view, which cannot hold it whole"
     off_and_cut = PoseError(0.7, 1.0, 0.1, "", None, False, 0.9, cut, True)
     turned_and_cut = PoseError(0.1, 178.0, 0.1, "", None, False, 0.9, cut, True)
+    fits = "hole opening cut by the edge of the view, though a view centred on it holds it"
+    off_and_refused_cut = PoseError(0.7, 1.0, 0.1, "", None, False, 0.9, fits, False)
     ambiguous = PoseError(0.7, 178.0, 0.1, "", None, False, 0.9, "ambiguous (margin 0.01)", False)
     good = PoseError(0.1, 1.0, 0.1, "", None, True, 0.9, "", True)
     assert off_and_cut.confidently_wrong() and turned_and_cut.confidently_wrong()
     assert not ambiguous.confidently_wrong() and not good.confidently_wrong()
+    assert not off_and_refused_cut.confidently_wrong()  # the cell never inserts on it cut
 
 
 POSES_HEADER = (

@@ -188,8 +188,10 @@ def test_bench_estimation_per_pose_writes_every_estimate_that_makes_the_table(tm
         mine = [float(r["trans mm"]) for r in rows if r["method"] == method]
         assert np.mean(mine) == pytest.approx(row["trans mean"], abs=1e-4)
     for r in rows:  # edge poses: openings run off the view, and the cell says so
-        assert r["doubt"] == "hole opening cut by the edge of the view"
-        assert r["insertable"] == "True" and 0.0 < float(r["confidence"]) <= 1.0
+        assert r["doubt"] == (
+            "hole opening cut by the edge of the view, though a view centred on it holds it"
+        )  # a USB-C opening fits the view: seen cut, never inserted on as it stands
+        assert r["insertable"] == "False" and 0.0 < float(r["confidence"]) <= 1.0
     alone = bench(tmp_path, "estimation", "--poses", "1", "--per-pose")
     assert alone.returncode == 2 and "give --out" in alone.stderr
 

@@ -24,6 +24,7 @@ from cell.touch_policy import retouch_reason
 from plugins.estimator import boundary_fit
 from plugins.estimator.registration import shift_in_view
 from plugins.estimator.touch2insert import Touch2InsertEstimator, turned_about_landing
+from tests.conftest import MINI_HALF_VIEW_MM
 
 
 def _estimate(recipe, pose: SE2, seed: int, border: str = "auto", correction: bool = True):
@@ -72,7 +73,7 @@ def test_a_pose_whose_deciding_feature_the_view_cuts_is_estimated_right_or_refus
     recipe = recipes[name]
     est = _estimate(recipe, pose, seed)
     trans, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
-    why, may_insert = retouch_reason(est, recipe.process)
+    why, may_insert = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     if trans <= 0.5 and rot <= 5.0:
         return
     assert not may_insert and why, (trans, rot, why)  # refused, saying why
@@ -89,7 +90,7 @@ def test_a_keyed_round_part_whose_key_is_half_seen_at_the_view_edge_is_ambiguous
     assert est.opening_cut_by_view and rot > 5.0  # the cut left the turn unpinned
     assert est.ambiguous and abs(est.rival_turn_deg) == 10.0
     assert est.retouch_at_mm is not None
-    why, may_insert = retouch_reason(est, recipe.process)
+    why, may_insert = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     assert why.startswith("ambiguous") and not may_insert
 
 
@@ -114,7 +115,7 @@ def test_a_half_turn_that_icp_landed_badly_is_measured_at_the_winners_landing(re
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert est.opening_cut_by_view and rot > 170.0  # turned: the touch cannot tell
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
-    _, may_insert = retouch_reason(est, recipe.process)
+    _, may_insert = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     assert not may_insert
 
 
@@ -129,7 +130,7 @@ def test_a_near_twin_that_icp_scored_beyond_the_margin_is_still_measured(recipes
     _, rot = pose_error(est.T_sp_sh, pose, recipe.symmetry)
     assert rot > 170.0 and est.margin > 0.1  # turned, and ICP's rival beyond the margin
     assert est.ambiguous and abs(abs(est.rival_turn_deg) - 180.0) < 5.0
-    _, may_insert = retouch_reason(est, recipe.process)
+    _, may_insert = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     assert not may_insert
 
 
@@ -280,7 +281,7 @@ def test_a_cut_opening_whose_walls_in_view_do_not_pin_it_is_ambiguous(seed, monk
     est = _estimate(recipe, DE9_SLID, seed)
     trans, _ = pose_error(est.T_sp_sh, DE9_SLID, recipe.symmetry)
     assert est.opening_cut_by_view and trans > 0.5 and est.confidence > 0.9
-    why, may_insert = retouch_reason(est, recipe.process)
+    why, may_insert = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     assert est.ambiguous and not may_insert and "another placement" in why, why
     landed = est.T_sp_sh.apply(est.peg_points_mm.mean(axis=0)[None])[0]
     assert np.allclose(est.retouch_at_mm, landed)

@@ -505,6 +505,7 @@ def test_an_asymmetric_part_is_estimated_the_right_way_round_or_refused(recipes,
     5° of the truth, never the half turn the drawing forbids; an undecidable one is refused
     (ambiguous, naming the rival's turn)."""
     from cell.touch_policy import retouch_reason
+    from tests.conftest import MINI_HALF_VIEW_MM
 
     recipe = recipes[name]
     estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
@@ -517,11 +518,11 @@ def test_an_asymmetric_part_is_estimated_the_right_way_round_or_refused(recipes,
         trans, rot = pose_error(est.T_sp_sh, T_s_h, recipe.symmetry)
         if est.ambiguous:  # refused: it names the turn it could not rule out
             assert est.rival_turn_deg is not None and abs(abs(est.rival_turn_deg) - 180) < 15
-            assert retouch_reason(est, recipe.process)[0].startswith("ambiguous")
+            assert retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)[0].startswith("ambiguous")
             continue
         assert rot < 5.0, f"{name}: turned {rot:.2f}° ({est})"  # never the forbidden turn
         if not est.opening_cut_by_view:  # inserted on as it stands: within the fit
-            assert retouch_reason(est, recipe.process)[0] == ""
+            assert retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)[0] == ""
             assert trans < 0.5, f"{name}: {trans:.3f} mm"
         decided += est.evidence is not None
     assert decided >= 1  # the measurement, not the score, decided at least one of them

@@ -18,6 +18,7 @@ from plugins.estimator import synthesis
 from plugins.estimator.touch2insert import Touch2InsertEstimator
 from plugins.sensor.noise import NoiseModel
 from plugins.sensor.taxim_sensor import MM_PER_PIXEL, no_contact_image
+from tests.conftest import MINI_HALF_VIEW_MM
 
 
 @pytest.mark.parametrize("bias", [SE2(0.08, -0.05, 0.6), SE2(-0.2, 0.1, -1.5)])
@@ -172,7 +173,7 @@ def test_a_cut_estimate_whose_correction_is_not_reproduced_is_left_in_doubt(reci
     assert np.array_equal(est.T_sp_sh.as_matrix(), plain.T_sp_sh.as_matrix())
     landed = plain.T_sp_sh.apply(plain.peg_points_mm.mean(axis=0)[None])[0]
     assert np.allclose(est.retouch_at_mm, landed)
-    why, insertable = retouch_reason(est, recipe.process)
+    why, insertable = retouch_reason(est, recipe.process, MINI_HALF_VIEW_MM)
     assert "another placement" in why and not insertable
     estimator._pipeline_answer = answer  # not made to jump: reproduced, corrected
     est = estimator.estimate(*frames)

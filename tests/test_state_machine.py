@@ -12,13 +12,15 @@ from cell.runner import Runner
 from cell.sequence import STATES, mermaid_diagram
 from cell.touch_policy import (
     FIT_MARGIN_MM,
+    TouchState,
+    next_step,
     retouch_centre_mm,
     retouch_pose,
     retouch_reason,
     turn_to_fit_view,
     view_clearance_mm,
 )
-from tests.conftest import CONNECTORS, SIM_CELL
+from tests.conftest import CONNECTORS, MINI_HALF_VIEW_MM, SIM_CELL
 from tests.helpers import cell_copy, recipe_copy, states_and_outcome
 
 
@@ -83,23 +85,65 @@ def test_low_confidence_retouches_then_aborts(tmp_path):
     assert states.count("touch") == 3
 
 
+def _rectangle_mm(width: float, height: float) -> np.ndarray:
+    """The corners and edge midpoints of a ``width`` x ``height`` mm rectangle, centred."""
+    x, y = width / 2, height / 2
+    return np.array([[-x, -y], [0, -y], [x, -y], [x, 0], [x, y], [0, y], [-x, y], [-x, 0]])
+
+
 def test_retouch_reason_doubts_low_confidence_and_ambiguity_and_re_centres_a_cut_opening(
     recipes,
 ):
     proc = recipes["usb_c"].process
+    usb_c = _rectangle_mm(8.34, 2.56)
 
-    def est(confidence=0.9, ambiguous=False, cut=False):
+    def est(confidence=0.9, ambiguous=False, cut=False, peg=usb_c):
         return Estimate(
-            SE2(), confidence, confidence, 0.5, ambiguous, "t", 0.0, opening_cut_by_view=cut
-        )
+            SE2(4.0, -3.0, 30.0), confidence, confidence, 0.5, ambiguous, "t", 0.0,
+            peg_points_mm=peg, opening_cut_by_view=cut,
+        )  # fmt: skip
 
-    assert retouch_reason(est(), proc) == ("", True)
-    why, may_insert = retouch_reason(est(confidence=0.1, cut=True), proc)
+    assert retouch_reason(est(), proc, MINI_HALF_VIEW_MM) == ("", True)
+    why, may_insert = retouch_reason(est(confidence=0.1, cut=True), proc, MINI_HALF_VIEW_MM)
     assert "below recipe minimum" in why and not may_insert
-    why, may_insert = retouch_reason(est(ambiguous=True), proc)
+    why, may_insert = retouch_reason(est(ambiguous=True), proc, MINI_HALF_VIEW_MM)
     assert "ambiguous" in why and not may_insert
-    why, may_insert = retouch_reason(est(cut=True), proc)
-    assert "cut by the edge of the view" in why and may_insert
+    # an opening a view centred on it would hold whole: seen cut, it is never inserted on
+    why, may_insert = retouch_reason(est(cut=True), proc, MINI_HALF_VIEW_MM)
+    assert "cut by the edge of the view, though a view centred on it holds it" in why
+    assert not may_insert
+    np.testing.assert_allclose(retouch_centre_mm(est(cut=True), proc), [4.0, -3.0])
+    # one no view holds with 1 mm to spare (17.5 x 12.5 mm in the 18.8 x 14.1 mm view; any
+    # turn): cut it stays, and it is inserted on once the re-touches are spent
+    for peg in (_rectangle_mm(17.5, 12.5), _rectangle_mm(12.5, 17.5), _rectangle_mm(25.0, 4)):
+        why, may_insert = retouch_reason(est(cut=True, peg=peg), proc, MINI_HALF_VIEW_MM)
+        assert "cut by the edge of the view, which cannot hold it whole" in why and may_insert
+    # a 16 mm long opening fits once the re-touch lays it along the view's long side
+    assert not retouch_reason(est(cut=True, peg=_rectangle_mm(4, 16)), proc, MINI_HALF_VIEW_MM)[1]
+
+
+def test_a_cut_opening_still_cut_when_the_re_touches_are_spent_is_refused_unless_no_view_holds_it(
+    recipes,
+):
+    recipe = recipes["rj45"]
+    spent = TouchState(retouches=recipe.process.retouch_retries)
+
+    def cut(peg):
+        return Estimate(
+            SE2(-4.0, -4.0, 0.0), 0.95, 0.95, 0.5, False, "t", 0.0,
+            peg_points_mm=peg, opening_cut_by_view=True,
+        )  # fmt: skip
+
+    rj45 = cut(_rectangle_mm(11.9, 8.4))  # fits the view with 1.38 mm to spare
+    step = next_step(rj45, SE2(), recipe, MINI_HALF_VIEW_MM, TouchState())
+    assert step.action == "retouch" and step.state.retouches == 1
+    np.testing.assert_allclose([step.touch_at.x_mm, step.touch_at.y_mm], [-4.0, -4.0])
+    step = next_step(rj45, SE2(), recipe, MINI_HALF_VIEW_MM, spent)
+    assert step.action == "refuse" and "though a view centred on it holds it" in step.note
+    wide = cut(_rectangle_mm(25.0, 4.0))
+    step = next_step(wide, SE2(), recipe, MINI_HALF_VIEW_MM, spent)
+    assert step.action == "insert" and step.estimate is wide
+    assert "which cannot hold it whole" in step.note
 
 
 def test_an_ambiguous_turn_is_named_and_re_touched_where_it_would_be_decided(recipes):
@@ -109,7 +153,7 @@ def test_an_ambiguous_turn_is_named_and_re_touched_where_it_would_be_decided(rec
         SE2(1.0, 0.5, 30.0), 0.97, 0.97, 0.004, True, "t", 0.0,
         peg_points_mm=np.zeros((5, 2)), rival_turn_deg=-178.6, retouch_at_mm=at,
     )  # fmt: skip
-    why, may_insert = retouch_reason(est, proc)
+    why, may_insert = retouch_reason(est, proc, MINI_HALF_VIEW_MM)
     assert not may_insert
     assert "turned 179°, which the part's symmetry does not allow" in why
     np.testing.assert_allclose(retouch_centre_mm(est, proc), at)

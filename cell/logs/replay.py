@@ -166,7 +166,7 @@ def _recipe_and_cell(
 
 
 def _replayed_insertion(
-    log: RunLog, recipe: ConnectorRecipe, cell: CellConfig, new, truth: dict
+    log: RunLog, recipe: ConnectorRecipe, cell: CellConfig, new, truth: dict, hole: TactileFrame
 ) -> tuple[str | None, str]:
     """The simulated insertion at the replayed estimate (SIMULATION TRUTH of the logged hole),
     and a note; (None, "") when the cell's robot has no insertion model or the log no frames.
@@ -181,7 +181,7 @@ def _replayed_insertion(
     )
     T_h_p = _pose(truth["T_w_hole"]).inverse() @ T_w_ee @ _pose(truth["T_ee_p"])
     out = robot_cls.insertion_at(recipe, T_h_p, cell.robot.params)
-    why, _ = retouch_reason(new, recipe.process)
+    why, _ = retouch_reason(new, recipe.process, half_view_mm(hole))
     if why:
         note = "the replayed estimate would have re-touched; the frames of that re-touch do not "
         return f"re-touch ({why})", note + "exist in the log"
@@ -262,7 +262,7 @@ def replay_log(
         if logged is not None:
             logged_err = pose_error(_pose(logged["T_sp_sh"]), T_true, recipe.symmetry)
         replayed_err = pose_error(new.T_sp_sh, T_true, recipe.symmetry)
-        replayed_outcome, note = _replayed_insertion(log, recipe, cell, new, truth)
+        replayed_outcome, note = _replayed_insertion(log, recipe, cell, new, truth, frames["hole"])
     return ReplayResult(
         str(path),
         name,
