@@ -45,20 +45,9 @@ def retouch_reason(est: Estimate, process, half_view: tuple[float, float]) -> tu
     opening cannot fit a view (:func:`opening_fits_view`): one that fits, centred on where
     the estimate puts it, would have been seen whole had the estimate been right.
     """
-    if est.confidence < process.min_confidence:
-        why = f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
-        return why, False
-    if est.ambiguous:
-        turn = est.rival_turn_deg
-        rival = ""
-        if turn is not None and abs(turn) >= 5.0:
-            rival = (
-                f"; turned {abs(turn):.0f}°, which the part's symmetry does not allow, "
-                "it fits as well"
-            )
-        elif turn is not None:
-            rival = "; another placement of the part fits as well"
-        return f"ambiguous (margin {est.margin:.2f}{rival})", False
+    doubt = _doubt(est, process)
+    if doubt:
+        return doubt, False
     if est.opening_cut_by_view:
         if opening_fits_view(est, half_view):
             why = "hole opening cut by the edge of the view, though a view centred on it holds it"
@@ -74,9 +63,36 @@ def opening_fits_view(est: Estimate, half_view: tuple[float, float]) -> bool:
     centre = est.hole_centre_mm()
     if centre is None:
         return False
-    footprint = est.placed_peg_points_mm() - centre
-    turn = turn_to_fit_view(footprint, half_view)
+    footprint, turn = _footprint_and_turn(est, centre, half_view)
     return view_clearance_mm(footprint, turn, half_view) >= FIT_MARGIN_MM
+
+
+def _doubt(est: Estimate, process) -> str:
+    """Why ``est`` must not be inserted on whatever the view saw ("" if it is confident and
+    not ambiguous): a confidence below the recipe's ``min_confidence``, or a rival as good."""
+    if est.confidence < process.min_confidence:
+        return f"confidence {est.confidence:.2f} below recipe minimum {process.min_confidence:.2f}"
+    if not est.ambiguous:
+        return ""
+    turn = est.rival_turn_deg
+    rival = ""
+    if turn is not None and abs(turn) >= 5.0:
+        rival = (
+            f"; turned {abs(turn):.0f}°, which the part's symmetry does not allow, it fits as well"
+        )
+    elif turn is not None:
+        rival = "; another placement of the part fits as well"
+    return f"ambiguous (margin {est.margin:.2f}{rival})"
+
+
+def _footprint_and_turn(
+    est: Estimate, centre: np.ndarray, half_view: tuple[float, float]
+) -> tuple[np.ndarray, float]:
+    """The opening's footprint where ``est`` puts it (the peg's cross-section), relative to
+    a touch centred on ``centre`` (N, 2; mm, the estimate's sensor frame), and the turn
+    (degrees) that touch takes to fit it into the view (:func:`turn_to_fit_view`)."""
+    footprint = est.placed_peg_points_mm() - centre
+    return footprint, turn_to_fit_view(footprint, half_view)
 
 
 def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
@@ -88,8 +104,7 @@ def retouch_centre_mm(est: Estimate, process) -> np.ndarray | None:
     there. None if it saw nothing."""
     if est.ambiguous and est.retouch_at_mm is not None:
         return np.asarray(est.retouch_at_mm, float)
-    confident = est.confidence >= process.min_confidence and not est.ambiguous
-    centre = est.hole_centre_mm() if confident else None
+    centre = est.hole_centre_mm() if not _doubt(est, process) else None
     if centre is None and len(est.hole_points_mm):
         centre = est.hole_points_mm.mean(axis=0)
     return centre
@@ -144,8 +159,7 @@ def retouch_pose(est: Estimate, process, half_view: tuple[float, float]) -> SE2 
         return None
     turn = 0.0
     if len(est.peg_points_mm):
-        footprint = est.placed_peg_points_mm() - centre
-        turn = turn_to_fit_view(footprint, half_view)
+        _, turn = _footprint_and_turn(est, centre, half_view)
     return SE2(float(centre[0]), float(centre[1]), turn)
 
 

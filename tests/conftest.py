@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from cell.recipe import load_recipe
+from plugins.sensor import taxim_sensor
 
 # the log-signing key and anchors of the test session (and its subprocesses), never the user's
 os.environ["TOUCH2INSERT_KEY_DIR"] = tempfile.mkdtemp(prefix="touch2insert-keys-")
@@ -17,9 +18,12 @@ os.environ["TOUCH2INSERT_KEY_DIR"] = tempfile.mkdtemp(prefix="touch2insert-keys-
 ROOT = Path(__file__).resolve().parents[1]
 CONNECTORS = ROOT / "recipes" / "connectors"
 SIM_CELL = ROOT / "recipes" / "cells" / "sim.yaml"
-#: half the extents (x, y) of the simulated GelSight Mini's view, mm (320 x 240 px at
-#: 0.0590 mm; :func:`cell.touch_policy.half_view_mm`)
-MINI_HALF_VIEW_MM = ((320 - 1) / 2 * 0.0590, (240 - 1) / 2 * 0.0590)
+#: half the extents (x, y) of the simulated GelSight Mini's view, mm, from the sim cell's
+#: sensor plugin (:func:`cell.touch_policy.half_view_mm` of one of its frames)
+MINI_HALF_VIEW_MM = (
+    (taxim_sensor.WIDTH_PX - 1) / 2 * taxim_sensor.MM_PER_PIXEL,
+    (taxim_sensor.HEIGHT_PX - 1) / 2 * taxim_sensor.MM_PER_PIXEL,
+)
 
 
 @pytest.fixture(scope="session")
