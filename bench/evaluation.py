@@ -359,7 +359,7 @@ def retouched_errors(
     """touch2insert as the cell runs it: after every estimate the cell's own policy
     (:func:`cell.touch_policy.next_step`) says insert, touch again (a doubtful or cut estimate,
     centred and turned as the cell would, up to the recipe's ``retouch_retries``; the reversal
-    touch of a keyed round part, whose two estimates are fused) or refuse. The estimate
+    touches of a keyed round part, whose two estimates are fused) or refuse. The estimate
     inserted on counts; a refused one is a failure.
 
     Each further touch is rendered by Taxim at the hole's pose in the moved sensor frame
@@ -367,7 +367,13 @@ def retouched_errors(
     the per-pose errors (seconds: all of that pose's estimates) and how many poses were
     re-touched (the reversal touch is not a re-touch).
     """
-    from cell.touch_policy import TouchState, half_view_mm, next_step, search_pose
+    from cell.touch_policy import (
+        TouchState,
+        half_view_mm,
+        max_hole_touches,
+        next_step,
+        search_pose,
+    )
 
     process, symmetry = ds.recipe.process, ds.recipe.symmetry
     bg = ds.background()
@@ -375,7 +381,7 @@ def retouched_errors(
     states: dict[int, TouchState] = {}
     pending = {i: _Touching(truth, state=TouchState()) for i, truth in enumerate(ds.poses)}
     holes: TouchDataset = ds
-    for touch in range(process.retouch_retries + 2):  # the re-touches and one reversal
+    for touch in range(max_hole_touches(process)):
         moved: dict[int, _Touching] = {}
         for j, (i, t) in enumerate(pending.items()):
             peg, _ = ds.frames(i)
@@ -404,6 +410,8 @@ def retouched_errors(
                 progress()
         if not moved:
             break
+        if touch + 1 == max_hole_touches(process):  # the policy broke its own bound: a bug
+            raise RuntimeError(f"poses {sorted(moved)} asked for more hole touches than allowed")
         holes = touch_dataset(ds.recipe, [t.truth for t in moved.values()], ds.seed + touch + 1)
         holes.noise_params = ds.noise_params
         pending = moved

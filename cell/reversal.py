@@ -8,7 +8,11 @@ several degrees off with full confidence, and touching again the same way repeat
 Touched a second time with the sensor turned 180° about its axis, the feature lies on the
 other side of the sensor and that error changes sign: the mean of the two estimates cancels
 it (the reversal method of metrology). Two estimates that disagree by more than the product's
-bar for a wrong estimate (5°, 0.5 mm) mean one of them is wrong: the cell refuses.
+bar for a wrong estimate (5°, 0.5 mm) mean one of them is wrong, and nothing says which: the
+cell touches the hole as a second pair, a quarter turn round from the first (its lights, and
+so its error, then fall across the feature the other way), and inserts on that pair's mean if
+its two agree. A second pair that disagrees too, or whose turned touch is doubtful, is
+refused (``MAX_REVERSAL_PAIRS``).
 
 Whether a part needs it is a property of its drawing (:func:`needs_reversal`): its outline's
 *rotational lever*, the mean over its boundary of how far a unit turn moves the boundary along
@@ -35,6 +39,10 @@ LEVER_RATIO = 0.15
 #: product's bar for a wrong estimate: mm, degrees modulo the part's symmetry)
 MAX_DISAGREEMENT_MM = 0.5
 MAX_DISAGREEMENT_DEG = 5.0
+#: reversal pairs a cycle may touch: the first, and one more, a quarter turn round, when the
+#: first pair disagrees (two estimates that differ say one is wrong, not which; a third alone
+#: would only outvote one of them with an unconfirmed touch)
+MAX_REVERSAL_PAIRS = 2
 
 
 def rotational_lever_mm(shape: BaseGeometry) -> tuple[float, float]:
@@ -85,6 +93,13 @@ def reversal_pose(centre_mm: np.ndarray) -> SE2:
     """Where the reversal touch presses, in the first touch's sensor frame: centred on the
     estimated hole ``centre_mm`` (2,), mm, turned 180° about the sensor's axis."""
     return SE2(float(centre_mm[0]), float(centre_mm[1]), 180.0)
+
+
+def arbitration_pose(centre_mm: np.ndarray) -> SE2:
+    """Where the first touch of the second reversal pair presses, in the last touch's sensor
+    frame: centred on that touch's estimated hole ``centre_mm`` (2,), mm, turned a quarter
+    turn, so neither of the first pair's sensor directions is repeated."""
+    return SE2(float(centre_mm[0]), float(centre_mm[1]), 90.0)
 
 
 def fuse_placements(

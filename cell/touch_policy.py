@@ -10,7 +10,8 @@ Pure functions of the estimate, the recipe and where the cycle stands in its tou
   the recipe's ``retouch_retries``; nothing seen, the next touch follows a search pattern
   about the nominal hole (:func:`search_pose`);
 - a trusted estimate of a part whose rotation rests on one small feature is confirmed by a
-  touch turned 180° and the two are fused (:mod:`cell.reversal`);
+  touch turned 180° and the two are fused; two that disagree are touched again as a second
+  pair a quarter turn round (:mod:`cell.reversal`);
 - what is still doubtful when the retries are spent is refused; a cut one is inserted on
   only if its opening cannot fit a view (:func:`opening_fits_view`): one that could have been
   seen whole, yet was not, is a guess.
@@ -30,7 +31,13 @@ import numpy as np
 from cell.contracts import Estimate, TactileFrame
 from cell.geometry import SE2
 from cell.recipe import ConnectorRecipe
-from cell.reversal import disagreement, fuse_placements, reversal_pose
+from cell.reversal import (
+    MAX_REVERSAL_PAIRS,
+    arbitration_pose,
+    disagreement,
+    fuse_placements,
+    reversal_pose,
+)
 
 
 def retouch_reason(est: Estimate, process, half_view: tuple[float, float]) -> tuple[str, bool]:
@@ -175,13 +182,20 @@ def search_pose(retouch: int, process) -> SE2:
 class TouchState:
     """Where a cycle stands in its touches of the hole."""
 
-    #: re-touches of a doubtful or cut estimate so far (the reversal touch is not one)
+    #: re-touches of a doubtful or cut estimate so far (the reversal touches are not ones)
     retouches: int = 0
     #: a reversal under way: the first touch's sensor pose in the shared frame ``c`` and its
     #: trusted estimate
     reversal_of: tuple[SE2, Estimate] | None = None
-    #: the reversal was tried (once a cycle: fused, refused, or its touch was doubtful)
-    reversal_tried: bool = False
+    #: reversal pairs begun (at most ``MAX_REVERSAL_PAIRS``)
+    reversal_pairs: int = 0
+    #: a reversal pair's two touches disagreed: only a second pair's mean may be inserted on
+    disagreed: bool = False
+
+    @property
+    def reversal_tried(self) -> bool:
+        """Whether a reversal pair is finished (fused, refused, or its touch was doubtful)."""
+        return self.reversal_pairs > 0 and self.reversal_of is None
 
 
 @dataclass(frozen=True)
@@ -224,7 +238,7 @@ def next_step(
         return NextStep(
             "retouch", f"{why}; re-touch {n}", dataclasses.replace(state, retouches=n), touch_at=at
         )
-    if may_insert:
+    if may_insert and not state.disagreed:
         note = f"{why} after {state.retouches} re-touches; inserting"
         return NextStep("insert", note, state, est)
     return NextStep("refuse", f"{why} after {state.retouches} re-touches", state)
@@ -232,9 +246,13 @@ def next_step(
 
 def _first_of_a_doubtful_reversal(why: str, T_c_sh: SE2, state: TouchState) -> NextStep:
     """The reversal touch came out doubtful: it adds nothing, so the first touch's trusted
-    estimate is inserted on (expressed in the last touch's sensor frame)."""
+    estimate is inserted on (expressed in the last touch's sensor frame), unless an earlier
+    pair disagreed: then that one touch would outvote one of two with nothing to confirm it."""
     T_c_first, first = state.reversal_of
-    state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    state = dataclasses.replace(state, reversal_of=None)
+    if state.disagreed:
+        note = f"the second reversal pair's turned touch is doubtful ({why}); the first disagreed"
+        return NextStep("refuse", note, state)
     first_to_last = T_c_sh.inverse() @ T_c_first  # the first touch's frame in the last's
     again = dataclasses.replace(
         first,
@@ -250,28 +268,51 @@ def _first_of_a_doubtful_reversal(why: str, T_c_sh: SE2, state: TouchState) -> N
 
 
 def _confirmed(est: Estimate, T_c_sh: SE2, recipe: ConnectorRecipe, state: TouchState) -> NextStep:
-    """A trusted estimate: inserted on, or confirmed first by the reversal touch."""
-    if not recipe.reversal_touch or state.reversal_tried:
+    """A trusted estimate: inserted on, or confirmed first by a reversal pair."""
+    if state.reversal_of is not None:
+        return _reversal_pair(est, T_c_sh, recipe, state)
+    if not recipe.reversal_touch or (state.reversal_pairs and not state.disagreed):
         return NextStep("insert", "", state, est)
-    if state.reversal_of is None:
-        centre = retouch_centre_mm(est, recipe.process)
-        if centre is None:
-            return NextStep("insert", "", state, est)
-        note = (
-            "confident; reversal touch (sensor turned 180°): the part's rotation rests on one "
-            "small feature"
-        )
-        later = dataclasses.replace(state, reversal_of=(T_c_sh, est))
-        return NextStep("reverse", note, later, touch_at=reversal_pose(centre), level="info")
+    centre = retouch_centre_mm(est, recipe.process)
+    if centre is None or state.reversal_pairs >= MAX_REVERSAL_PAIRS:
+        if state.disagreed:  # never an unconfirmed touch after a pair that disagreed
+            return NextStep(
+                "refuse", "a reversal pair disagreed and no other can be touched", state
+            )
+        return NextStep("insert", "", state, est)
+    note = (
+        "confident; reversal touch (sensor turned 180°): the part's rotation rests on one "
+        "small feature"
+    )
+    later = dataclasses.replace(
+        state, reversal_of=(T_c_sh, est), reversal_pairs=state.reversal_pairs + 1
+    )
+    return NextStep("reverse", note, later, touch_at=reversal_pose(centre), level="info")
+
+
+def _reversal_pair(
+    est: Estimate, T_c_sh: SE2, recipe: ConnectorRecipe, state: TouchState
+) -> NextStep:
+    """The trusted turned touch of a reversal pair: fused with the pair's first and inserted
+    on if the two agree; if not, a second pair a quarter turn round, or a refusal."""
     T_c_first, first = state.reversal_of
-    state = dataclasses.replace(state, reversal_of=None, reversal_tried=True)
+    state = dataclasses.replace(state, reversal_of=None)
     peg_centre = est.peg_points_mm.mean(axis=0) if len(est.peg_points_mm) else np.zeros(2)
     fused, apart_mm, apart_deg = fuse_placements(
         T_c_first @ first.T_sp_sh, T_c_sh @ est.T_sp_sh, peg_centre, recipe.symmetry
     )
     why = disagreement(apart_mm, apart_deg)
-    if why:
+    if why and state.reversal_pairs >= MAX_REVERSAL_PAIRS:
+        return NextStep(
+            "refuse", f"{why} (the second reversal pair; the first disagreed too)", state
+        )
+    centre = retouch_centre_mm(est, recipe.process)
+    if why and centre is None:
         return NextStep("refuse", why, state)
+    if why:
+        state = dataclasses.replace(state, disagreed=True)
+        note = f"{why}; touching again as a second pair, a quarter turn round"
+        return NextStep("reverse", note, state, touch_at=arbitration_pose(centre))
     mean = dataclasses.replace(
         est, T_sp_sh=T_c_sh.inverse() @ fused, method=f"{est.method}+reversal"
     )
@@ -280,3 +321,9 @@ def _confirmed(est: Estimate, T_c_sh: SE2, recipe: ConnectorRecipe, state: Touch
         "the mean of the two"
     )
     return NextStep("insert", note, state, mean, level="info")
+
+
+def max_hole_touches(process) -> int:
+    """The most hole touches :func:`next_step` lets a cycle make: the first, the recipe's
+    ``retouch_retries`` and both touches of every reversal pair after the first's own."""
+    return 1 + process.retouch_retries + 1 + 2 * (MAX_REVERSAL_PAIRS - 1)

@@ -23,7 +23,7 @@ from cell.reversal import (
 )
 from cell.runner import Runner
 from cell.symmetry import Symmetry
-from cell.touch_policy import TouchState, next_step
+from cell.touch_policy import TouchState, max_hole_touches, next_step
 from tests.conftest import CONNECTORS, SIM_CELL
 
 
@@ -135,25 +135,61 @@ def test_replaying_a_reversal_log_reproduces_the_fused_estimate(m12_cycle):
     assert replayed.replayed_outcome == "success"
 
 
-def test_an_m12_cycle_whose_two_touches_disagree_aborts_before_inserting(tmp_path, monkeypatch):
-    runner = Runner(CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=tmp_path)
+def _skewed_m12_runner(log_dir, skewed_calls: set[int]) -> Runner:
+    """An m12_a cycle runner whose estimates number ``skewed_calls`` (1-based) come out 8° off."""
+    runner = Runner(CONNECTORS / "m12_a.yaml", SIM_CELL, seed=3, log_dir=log_dir)
     estimate, calls = runner.estimator.estimate, []
 
     def skewed(peg, hole, background):
         est = estimate(peg, hole, background)
         calls.append(est)
-        if len(calls) == 2:  # the turned touch comes out 8° off the first
+        if len(calls) in skewed_calls:
             t = est.T_sp_sh
             est.T_sp_sh = SE2(t.x_mm, t.y_mm, t.theta_deg + 8.0)
         return est
 
-    monkeypatch.setattr(runner.estimator, "estimate", skewed)
-    result = runner.run_cycle(1)
+    runner.estimator.estimate = skewed
+    return runner
+
+
+def _hole_touch_turns(log) -> list[float]:
+    """Each logged hole touch's turn from the first (degrees, [0, 360))."""
+    frames = [m.json()["T_w_sh"]["theta_deg"] for m in log.topic("/cell/frames")]
+    return [round((t - frames[0]) % 360.0, 6) for t in frames]
+
+
+@pytest.fixture(scope="module")
+def m12_arbitrated_cycle(tmp_path_factory):
+    runner = _skewed_m12_runner(tmp_path_factory.mktemp("m12-arbitrated"), {2})
+    return runner.run_cycle(1)
+
+
+def test_an_m12_cycle_whose_pair_disagrees_touches_a_second_pair_a_quarter_turn_round(
+    m12_arbitrated_cycle,
+):
+    result = m12_arbitrated_cycle
+    assert result.outcome == "success", result.cause
+    log = read_log(result.log)
+    assert _hole_touch_turns(log) == [0.0, 180.0, 270.0, 90.0]
+    methods = [m.json()["method"] for m in log.topic("/cell/estimate")]
+    assert [m.endswith("+reversal") for m in methods] == [False] * 4 + [True]
+    lines = b" ".join(m.data for m in log.topic("/cell/log"))
+    assert b"reversal touch disagrees" in lines and b"a quarter turn round" in lines
+
+
+def test_replaying_an_arbitrated_log_fuses_the_second_pair(m12_arbitrated_cycle):
+    replayed = replay_log(m12_arbitrated_cycle.log)
+    assert replayed.identical, (replayed.logged, replayed.replayed)
+    assert replayed.replayed_outcome == "success"
+
+
+def test_an_m12_cycle_whose_two_pairs_both_disagree_aborts_before_inserting(tmp_path):
+    result = _skewed_m12_runner(tmp_path, {2, 4}).run_cycle(1)
     assert result.outcome == "failed" and result.failed_state == "estimate"
-    assert "reversal touch disagrees" in result.cause and "one of them is wrong" in result.cause
-    assert "stiffness_insert" not in [
-        m.json()["dest"] for m in read_log(result.log).topic("/cell/state")
-    ]
+    assert "reversal touch disagrees" in result.cause and "second reversal pair" in result.cause
+    log = read_log(result.log)
+    assert len(_hole_touch_turns(log)) == 4
+    assert "stiffness_insert" not in [m.json()["dest"] for m in log.topic("/cell/state")]
 
 
 def _estimate(theta_deg: float, ambiguous: bool = False) -> Estimate:
@@ -196,3 +232,74 @@ def test_an_m12_re_touch_turns_the_sensor_and_a_usb_c_one_does_not(recipes):
         assert abs(step.touch_at.theta_deg) == pytest.approx(turn)
     trusted = next_step(_estimate(30.0), SE2(), recipes["usb_c"], view, TouchState())
     assert trusted.action == "insert" and trusted.note == ""
+
+
+def _pair_disagreeing(m12, view):
+    """The policy's steps through a first reversal pair whose turned touch is 8° off."""
+    first = next_step(_estimate(30.0), SE2(), m12, view, TouchState())
+    sensor = first.touch_at
+    off = _estimate(0.0)
+    off.T_sp_sh = sensor.inverse() @ SE2(0.2, -0.1, 38.0)
+    return sensor, next_step(off, sensor, m12, view, first.state)
+
+
+def test_a_disagreeing_pair_is_touched_again_a_quarter_turn_round_and_its_mean_inserted(recipes):
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    sensor, step = _pair_disagreeing(m12, view)
+    assert step.action == "reverse" and step.state.disagreed and "8.0°" in step.note
+    assert step.touch_at.theta_deg == pytest.approx(90.0)
+    quarter = sensor @ step.touch_at  # the third touch's frame in the first's
+    third_est = _estimate(0.0)
+    third_est.T_sp_sh = quarter.inverse() @ SE2(0.2, -0.1, 31.0)
+    third = next_step(third_est, quarter, m12, view, step.state)
+    assert third.action == "reverse" and third.state.reversal_pairs == 2
+    fourth_sensor = quarter @ third.touch_at
+    fourth_est = _estimate(0.0)
+    fourth_est.T_sp_sh = fourth_sensor.inverse() @ SE2(0.2, -0.1, 33.0)
+    fourth = next_step(fourth_est, fourth_sensor, m12, view, third.state)
+    assert fourth.action == "insert" and fourth.estimate.method == "t2i+reversal"
+    assert (fourth_sensor @ fourth.estimate.T_sp_sh).theta_deg == pytest.approx(32.0)
+
+
+def _second_pair_first_touch(m12, view):
+    sensor, step = _pair_disagreeing(m12, view)
+    quarter = sensor @ step.touch_at
+    third_est = _estimate(0.0)
+    third_est.T_sp_sh = quarter.inverse() @ SE2(0.2, -0.1, 31.0)
+    third = next_step(third_est, quarter, m12, view, step.state)
+    return quarter @ third.touch_at, third.state
+
+
+def test_a_second_pair_that_disagrees_too_is_refused(recipes):
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    sensor, state = _second_pair_first_touch(m12, view)
+    off = _estimate(0.0)
+    off.T_sp_sh = sensor.inverse() @ SE2(0.2, -0.1, 39.0)
+    step = next_step(off, sensor, m12, view, state)
+    assert step.action == "refuse" and "second reversal pair" in step.note
+
+
+def test_a_doubtful_turned_touch_of_the_second_pair_is_refused_not_outvoted(recipes):
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    sensor, state = _second_pair_first_touch(m12, view)
+    step = next_step(_estimate(10.0, ambiguous=True), sensor, m12, view, state)
+    assert step.action == "refuse" and "the first disagreed" in step.note
+
+
+def test_the_longest_path_through_the_policy_touches_as_often_as_its_bound(recipes):
+    """Doubtful until the retries are spent, then two reversal pairs that both disagree."""
+    m12, view = recipes["m12_a"], (9.0, 7.0)
+    state, sensor, touches, step = TouchState(), SE2(), 1, None
+    for _ in range(m12.process.retouch_retries):
+        step = next_step(_estimate(30.0, ambiguous=True), sensor, m12, view, state)
+        assert step.action == "retouch"
+        state, sensor, touches = step.state, sensor @ step.touch_at, touches + 1
+    for k in range(4):  # trusted first touches of each pair, 8° apart from their turned ones
+        est = _estimate(0.0)
+        est.T_sp_sh = sensor.inverse() @ SE2(0.2, -0.1, 30.0 + 8.0 * (k % 2))
+        step = next_step(est, sensor, m12, view, state)
+        if step.action != "reverse":
+            break
+        state, sensor, touches = step.state, sensor @ step.touch_at, touches + 1
+    assert step.action == "refuse" and "second reversal pair" in step.note
+    assert touches == max_hole_touches(m12.process)

@@ -207,6 +207,10 @@ def bench_estimation(
         from bench.evaluation import write_pose_errors
 
         err.print(f"wrote {write_pose_errors(out_dir / 'estimation-poses.csv', datasets, results)}")
+    meta = {"seed": seed, "poses": poses, "pose_set": pose_set}
+    # the table first: the figures' pass re-runs the CNN over every pose, and a run stopped
+    # during it keeps what it measured
+    _bench_report(table, out_dir, "estimation", json_out, meta)
     if out_dir is not None:
         from bench.evaluation import add_reference_errors
 
@@ -215,8 +219,6 @@ def bench_estimation(
             add_reference_errors(datasets, results, advance)
         for p in estimation_figures(out_dir, datasets, results, model[0], precision):
             err.print(f"wrote {p}")
-    meta = {"seed": seed, "poses": poses, "pose_set": pose_set}
-    _bench_report(table, out_dir, "estimation", json_out, meta)
 
 
 @contextlib.contextmanager

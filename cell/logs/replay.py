@@ -191,7 +191,8 @@ def _replayed_insertion(
 def _replayed_reversal(
     log: RunLog, recipe: ConnectorRecipe, est_plugin, frames: dict, last: Estimate
 ) -> Estimate:
-    """A logged reversal replayed as the cell ran it: the hole touch before the last
+    """A logged reversal replayed as the cell ran it: the hole touch before the last (the
+    first of the pair whose mean was inserted on, the second pair's if the first disagreed)
     re-estimated and fused with ``last`` by the cell's policy (:mod:`cell.touch_policy`),
     each at its logged sensor pose."""
     poses = [_pose(m.json()["T_w_sh"]) for m in log.topic(topics.FRAMES)]
