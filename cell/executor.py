@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import abc
 import logging
+import os
 import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -96,7 +97,8 @@ class RayExecutor(Executor):
                 if address:
                     ray.init(address=address, **options)
                 else:
-                    ray.init(num_cpus=num_cpus, _node_ip_address="127.0.0.1", **options)
+                    ray.init(num_cpus=num_cpus, _node_ip_address="127.0.0.1",
+                             **options, **_workers_at_this_process_priority())  # fmt: skip
         self._task = ray.remote(_run_task)
         #: the CPUs the cluster offers (how finely work is worth splitting)
         self.cpus = int(ray.cluster_resources().get("CPU", 1))
@@ -116,6 +118,17 @@ class RayExecutor(Executor):
     def close(self) -> None:
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
+
+
+def _workers_at_this_process_priority() -> dict[str, Any]:
+    """``ray.init`` options that run a local instance's workers at this process's niceness
+    (Ray's ``worker_niceness`` is added to it; its default is 15), unless the user set
+    ``RAY_worker_niceness``. The workers do all of the work while this process waits for
+    them; niced, any other process on the machine starves them, and a simulated cell's
+    states, judged on the wall clock too, then time out."""
+    if "RAY_worker_niceness" in os.environ:
+        return {}
+    return {"_system_config": {"worker_niceness": 0}}
 
 
 def _run_task(fn, shared, item):

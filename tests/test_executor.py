@@ -45,6 +45,19 @@ def ray_executor():
         yield executor
 
 
+def _niceness(_shared: None, _item: int) -> int:
+    import os
+
+    return os.nice(0)
+
+
+def test_ray_workers_run_at_the_drivers_priority_not_niced_below_other_processes(ray_executor):
+    import os
+
+    # niced, the workers that do all the work starve beside any other process on the machine
+    assert ray_executor.map(_niceness, None, [0, 1]) == [os.nice(0)] * 2
+
+
 def test_the_estimation_table_on_ray_is_the_local_one(recipes, ray_executor):
     from bench.datasets import touch_dataset
 
