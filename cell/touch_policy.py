@@ -306,10 +306,10 @@ def _reversal_pair(
         return NextStep(
             "refuse", f"{why} (the second reversal pair; the first disagreed too)", state
         )
-    centre = retouch_centre_mm(est, recipe.process)
-    if why and centre is None:
-        return NextStep("refuse", why, state)
     if why:
+        centre = retouch_centre_mm(est, recipe.process)
+        if centre is None:
+            return NextStep("refuse", why, state)
         state = dataclasses.replace(state, disagreed=True)
         note = f"{why}; touching again as a second pair, a quarter turn round"
         return NextStep("reverse", note, state, touch_at=arbitration_pose(centre))

@@ -100,23 +100,61 @@ def test_health_says_whether_the_render_correction_is_on(recipes):
         assert estimator.health()["render_correction"] == ("on" if on else "off")
 
 
-def test_a_part_whose_turn_rests_on_one_small_feature_keeps_its_turn(recipes):
-    """M12 (``reversal_touch``): the landing moves, the turn read off the key stays."""
+def test_a_turn_is_taken_off_only_where_it_explains_the_observation_better():
+    """Two hypotheses, each rendered and estimated: the one whose answer comes nearer the
+    observed estimate's turn wins; a tie keeps the estimate's own turn."""
+    est = SE2(1.0, -0.5, 120.0)
+    back = SE2(1.0, -0.5, 121.5)  # the touch rendered at the estimate: turned 1.5° more
+    assert synthesis.turn_explained(est, back, SE2(1.0, -0.5, 120.2))
+    assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 118.5))  # 1.5° off: a tie
+    assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 116.0))
+    assert synthesis.turn_explained(SE2(0, 0, 179.5), SE2(0, 0, -178.0), SE2(0, 0, 179.9))
+
+
+def _m12_estimates(recipes, answer_at):
+    """M12 (``reversal_touch``) at a development pose, estimated without the correction and
+    with it, the pipeline's answer on a rendered touch replaced by ``answer_at(T_s_hole,
+    real answer, calls so far)``; with the placements it was asked about."""
     recipe = recipes["m12_a"]
     assert recipe.reversal_touch
-    pose = POSE_SETS["random"](77, 48)[3]
-    ds = touch_dataset(recipe, [pose], 91)
-    peg, hole = ds.frames(0)
-    estimates = []
-    for on in (False, True):
-        estimator = Touch2InsertEstimator({"render_correction": on}, PluginContext(recipe, 0))
-        estimates.append(estimator.estimate(peg, hole, ds.background()))
-    plain, corrected = estimates
-    assert corrected.pipeline_shift_mm is not None and corrected.pipeline_shift_mm > 0
-    assert corrected.T_sp_sh.theta_deg == plain.T_sp_sh.theta_deg
-    landed = [e.T_sp_sh.apply(e.peg_points_mm.mean(axis=0)[None])[0] for e in estimates]
+    ds = touch_dataset(recipe, [POSE_SETS["random"](77, 48)[3]], 91)
+    frames = (*ds.frames(0), ds.background())
+    plain = Touch2InsertEstimator({"render_correction": False}, PluginContext(recipe, 0))
+    plain = plain.estimate(*frames)
+    estimator = Touch2InsertEstimator({}, PluginContext(recipe, 0))
+    answer, asked = estimator._pipeline_answer, []
+
+    def replaced(T_s_hole, est, *rest):
+        asked.append(T_s_hole)
+        return answer_at(T_s_hole, answer(T_s_hole, est, *rest), len(asked))
+
+    estimator._pipeline_answer = replaced
+    return plain, estimator.estimate(*frames), asked
+
+
+def test_a_displacement_that_repeats_at_the_correction_takes_the_turn_off(recipes):
+    """The pipeline made to turn every touch 1.5° (and shift it 0.05 mm): the touch rendered
+    at the correction comes back at the observation, so the turn is taken off with the shift."""
+    bias = SE2(0.05, 0.0, 1.5)
+    plain, est, asked = _m12_estimates(recipes, lambda T, _real, _n: T @ bias)
+    assert len(asked) == 2  # at the estimate, then at its correction
+    assert np.allclose(est.T_sp_sh.as_matrix(), (plain.T_sp_sh @ bias.inverse()).as_matrix())
+    anchor = plain.peg_points_mm.mean(axis=0)
+    shift_mm, turn_deg = synthesis.displacement(plain.T_sp_sh, plain.T_sp_sh @ bias, anchor)
+    assert est.pipeline_shift_mm == pytest.approx(shift_mm) and turn_deg == pytest.approx(1.5)
+
+
+def test_a_displacement_that_jumps_at_the_correction_keeps_the_turn(recipes):
+    """The pipeline made to turn the touch at the estimate 1.5° but none at its correction:
+    a turn read off one small feature that jumps with the placement. The landing moves, the
+    turn read off the key stays."""
+    bias = SE2(0.05, 0.0, 1.5)
+    plain, est, asked = _m12_estimates(recipes, lambda T, _r, n: T @ bias if n == 1 else T)
+    assert len(asked) == 2
+    assert est.T_sp_sh.theta_deg == plain.T_sp_sh.theta_deg
+    landed = [e.T_sp_sh.apply(e.peg_points_mm.mean(axis=0)[None])[0] for e in (plain, est)]
     moved = float(np.hypot(*(landed[1] - landed[0])))
-    assert moved == pytest.approx(corrected.pipeline_shift_mm, rel=0.05)
+    assert moved == pytest.approx(est.pipeline_shift_mm, rel=0.05) and moved > 0.04
 
 
 def test_the_synthetic_peg_is_reconstructed_once_per_background_and_changes_nothing(recipes):

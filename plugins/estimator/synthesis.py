@@ -67,6 +67,16 @@ def displacement_taken_off(estimate: SE2, re_estimate: SE2) -> SE2:
     return estimate @ moved.inverse()
 
 
+def turn_explained(estimate: SE2, back: SE2, again: SE2) -> bool:
+    """Whether the corrected turn explains the observed ``estimate`` better than the
+    estimate's own turn does: two hypotheses of the truth, each rendered and estimated, and
+    the one whose answer comes nearer the observation wins (pick by measurement). ``back``
+    is the pipeline's answer on the touch rendered at ``estimate``, ``again`` its answer on
+    the touch rendered at the correction (:func:`displacement_taken_off`); turns in degrees."""
+    observed = estimate.theta_deg
+    return abs(wrap_deg(again.theta_deg - observed)) < abs(wrap_deg(back.theta_deg - observed))
+
+
 class ForwardModel:
     """The simulated GelSight Mini (Taxim) rendering the recipe's touches, for frames of its
     size and scale. The renderer is imported on first use (JAX compiles for a few seconds);

@@ -719,14 +719,13 @@ class Touch2InsertEstimator(Estimator):
         if shift_mm > synthesis.MAX_SHIFT_MM or turn_deg > synthesis.MAX_TURN_DEG:
             return _in_doubt_of_its_landing(est, anchor, t0) if checked else est
         corrected = synthesis.displacement_taken_off(est.T_sp_sh, back)
-        moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
+        again = None  # the pipeline's answer on the touch rendered at ``corrected``
         if self.recipe.reversal_touch:
-            # a turn read off one small feature is not a smooth function of the placement:
-            # the landing moves, the turn stays (M12, development poses random 77: the turn
-            # taken off too left 7 of 48 turns 0.5-3.5° worse, one at 4.0°)
-            t = est.T_sp_sh
-            corrected = SE2(t.x_mm + float(moved[0]), t.y_mm + float(moved[1]), t.theta_deg)
-        if checked and not self._reproduces(corrected, est, anchor, peg, background):
+            corrected, again = self._turn_if_explained(
+                corrected, est, back, anchor, peg, background
+            )
+        moved = corrected.apply(anchor[None])[0] - est.T_sp_sh.apply(anchor[None])[0]
+        if checked and not self._reproduces(corrected, est, anchor, peg, background, again):
             return _in_doubt_of_its_landing(est, anchor, t0)
         if est.retouch_at_mm is not None:  # where to touch again moves with the landing
             est.retouch_at_mm = np.asarray(est.retouch_at_mm, float) + moved
@@ -752,8 +751,31 @@ class Touch2InsertEstimator(Estimator):
             return None
         return twin_nearest(again.T_sp_sh, est.T_sp_sh, anchor, self.recipe.symmetry)
 
+    def _turn_if_explained(
+        self, corrected: SE2, est: Estimate, back: SE2, anchor: np.ndarray, peg, background
+    ) -> tuple[SE2, SE2 | None]:
+        """For a part whose turn rests on one small feature: ``corrected`` if its turn is the
+        better explanation of the observed estimate (:func:`synthesis.turn_explained`), with
+        the pipeline's answer on the touch rendered there; otherwise the corrected landing at
+        the estimate's own turn, and None. A turn read off a key a few pixels wide is not a
+        smooth function of the placement: where the displacement jumps between the estimate
+        and its correction, taking it off would add the jump (M12, development poses random
+        77: 7 of 48 turns 0.5-4.0° worse when always taken off)."""
+        again = self._pipeline_answer(corrected, est, anchor, peg, background)
+        if again is not None and synthesis.turn_explained(est.T_sp_sh, back, again):
+            return corrected, again
+        t = est.T_sp_sh
+        moved = corrected.apply(anchor[None])[0] - t.apply(anchor[None])[0]
+        return SE2(t.x_mm + float(moved[0]), t.y_mm + float(moved[1]), t.theta_deg), None
+
     def _reproduces(
-        self, corrected: SE2, est: Estimate, anchor: np.ndarray, peg, background
+        self,
+        corrected: SE2,
+        est: Estimate,
+        anchor: np.ndarray,
+        peg,
+        background,
+        again: SE2 | None = None,
     ) -> bool:
         """Whether the touch rendered at ``corrected`` comes back, through the pipeline,
         within ``MAX_SHIFT_MM`` and ``MAX_TURN_DEG`` of the observed estimate ``est``, as it
@@ -761,7 +783,8 @@ class Touch2InsertEstimator(Estimator):
         truth: at the view's corner it can jump between the two (development poses, an RJ45
         cut at a corner: the correction took 0.26 and 0.34 mm to 0.60 and 0.75, and the
         touches rendered there came back 1.9 and 0.5 mm away)."""
-        again = self._pipeline_answer(corrected, est, anchor, peg, background)
+        if again is None:  # not rendered at this placement yet
+            again = self._pipeline_answer(corrected, est, anchor, peg, background)
         if again is None:
             return False
         shift_mm, turn_deg = synthesis.displacement(est.T_sp_sh, again, anchor)
