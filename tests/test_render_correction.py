@@ -101,12 +101,14 @@ def test_health_says_whether_the_render_correction_is_on(recipes):
 
 
 def test_a_turn_is_taken_off_only_where_it_explains_the_observation_better():
-    """Two hypotheses, each rendered and estimated: the one whose answer comes nearer the
-    observed estimate's turn wins; a tie keeps the estimate's own turn."""
+    """Two hypotheses, each rendered and estimated: the correction's turn wins only if its
+    answer comes clearly nearer the observed turn; a tie keeps the estimate's own turn."""
     est = SE2(1.0, -0.5, 120.0)
     back = SE2(1.0, -0.5, 121.5)  # the touch rendered at the estimate: turned 1.5° more
     assert synthesis.turn_explained(est, back, SE2(1.0, -0.5, 120.2))
-    assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 118.5))  # 1.5° off: a tie
+    assert synthesis.turn_explained(est, back, SE2(1.0, -0.5, 119.4))
+    assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 118.6))  # 1.4° vs 1.5°
+    assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 118.5))  # a tie
     assert not synthesis.turn_explained(est, back, SE2(1.0, -0.5, 116.0))
     assert synthesis.turn_explained(SE2(0, 0, 179.5), SE2(0, 0, -178.0), SE2(0, 0, 179.9))
 

@@ -67,14 +67,24 @@ def displacement_taken_off(estimate: SE2, re_estimate: SE2) -> SE2:
     return estimate @ moved.inverse()
 
 
+#: how much nearer the observed turn the correction's rendered answer must come than the
+#: estimate's own (a fraction of the latter's distance) for the correction's turn to win: at
+#: a tie the displacement has vanished at the correction (a jump), which explains nothing
+#: (development poses, M12, random 77 and 79, edge-lattice 78: at 1.0 that tie let three
+#: turns 1-4° worse through; at 0.5 none is worse than with the turn kept)
+EXPLAINED_FRACTION = 0.5
+
+
 def turn_explained(estimate: SE2, back: SE2, again: SE2) -> bool:
-    """Whether the corrected turn explains the observed ``estimate`` better than the
+    """Whether the corrected turn explains the observed ``estimate`` clearly better than the
     estimate's own turn does: two hypotheses of the truth, each rendered and estimated, and
-    the one whose answer comes nearer the observation wins (pick by measurement). ``back``
-    is the pipeline's answer on the touch rendered at ``estimate``, ``again`` its answer on
-    the touch rendered at the correction (:func:`displacement_taken_off`); turns in degrees."""
+    the correction wins if its answer comes within ``EXPLAINED_FRACTION`` of the distance by
+    which the estimate's own misses the observation (pick by measurement). ``back`` is the
+    pipeline's answer on the touch rendered at ``estimate``, ``again`` its answer on the
+    touch rendered at the correction (:func:`displacement_taken_off`); turns in degrees."""
     observed = estimate.theta_deg
-    return abs(wrap_deg(again.theta_deg - observed)) < abs(wrap_deg(back.theta_deg - observed))
+    near = abs(wrap_deg(again.theta_deg - observed))
+    return near < EXPLAINED_FRACTION * abs(wrap_deg(back.theta_deg - observed))
 
 
 class ForwardModel:

@@ -754,13 +754,14 @@ class Touch2InsertEstimator(Estimator):
     def _turn_if_explained(
         self, corrected: SE2, est: Estimate, back: SE2, anchor: np.ndarray, peg, background
     ) -> tuple[SE2, SE2 | None]:
-        """For a part whose turn rests on one small feature: ``corrected`` if its turn is the
-        better explanation of the observed estimate (:func:`synthesis.turn_explained`), with
-        the pipeline's answer on the touch rendered there; otherwise the corrected landing at
-        the estimate's own turn, and None. A turn read off a key a few pixels wide is not a
-        smooth function of the placement: where the displacement jumps between the estimate
-        and its correction, taking it off would add the jump (M12, development poses random
-        77: 7 of 48 turns 0.5-4.0° worse when always taken off)."""
+        """For a part whose turn rests on one small feature: ``corrected`` if its turn is
+        clearly the better explanation of the observed estimate
+        (:func:`synthesis.turn_explained`), with the pipeline's answer on the touch rendered
+        there; otherwise the corrected landing at the estimate's own turn, and None. A turn
+        read off a key a few pixels wide is not a smooth function of the placement: where
+        the displacement jumps between the estimate and its correction, taking it off would
+        add the jump (M12, development poses random 77 and 79, edge-lattice 78: always taken
+        off, 5 of 136 turns 1-3.5° worse)."""
         again = self._pipeline_answer(corrected, est, anchor, peg, background)
         if again is not None and synthesis.turn_explained(est.T_sp_sh, back, again):
             return corrected, again
