@@ -70,8 +70,8 @@ def displacement_taken_off(estimate: SE2, re_estimate: SE2) -> SE2:
 #: how much nearer the observed turn the correction's rendered answer must come than the
 #: estimate's own (a fraction of the latter's distance) for the correction's turn to win: at
 #: a tie the displacement has vanished at the correction (a jump), which explains nothing
-#: (development poses, M12, random 77 and 79, edge-lattice 78: at 1.0 that tie let three
-#: turns 1-4° worse through; at 0.5 none is worse than with the turn kept)
+#: (development poses, M12, random 77 and 79, edge-lattice 78: at 1.0 ties let turns 1-4°
+#: worse than the kept turn through; at 0.5 one is, 0.31 -> 1.46°)
 EXPLAINED_FRACTION = 0.5
 
 
